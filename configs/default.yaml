@@ -1,0 +1,1 @@
+../eyehand_casadi/data/default.yaml

@@ -1,0 +1,45 @@
+"""Mean dynamics and process noise of the 17-dimensional state (paper, section 3.1)."""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from . import layout
+from .parameters import ModelParameters
+
+
+def smooth_norm(v, eps: float):
+    """sqrt(v.v + eps^2): a norm with a continuous Hessian at 0 (a second-order solver needs one)."""
+    return ca.sqrt(ca.dot(v, v) + eps**2)
+
+
+def gaze_speed_measure(a_e, p: ModelParameters):
+    """|a_e| as eq. 5 uses it.
+
+    "paper": sqrt(a.a + eps^2).  At rest it equals eps, so k settles at tau (1 + alpha eps)/(alpha eps)
+    instead of growing (MODEL.md), which forces eps <= 1e-5 and a curvature of ~1e8 at a fixation.
+    "shifted": the same minus eps, exactly 0 at rest, so k grows by tau per step of a still eye for
+    any eps; a larger eps then keeps the curvature moderate.
+    """
+    n = smooth_norm(a_e, p.norm_eps)
+    if p.latency_norm == "shifted":
+        return n - p.norm_eps
+    return n
+
+
+def mean_step(s, a, p: ModelParameters):
+    """Eq. 2 and eq. 5: hands and gaze move by their displacement, the scene stays, and
+    k' = tau + k / (1 + alpha_k |a_e|)."""
+    a_e = a[4:6]
+    k_next = p.tau + s[layout.K] / (1 + p.alpha_k * gaze_speed_measure(a_e, p))
+    return ca.vertcat(s[0:6] + a, k_next, s[layout.TARGET:])
+
+
+def process_noise_variances(p: ModelParameters) -> np.ndarray:
+    """Per-step process-noise variance of the 14 uncertain coordinates (diagonal of Q).
+
+    sigma^2 tau per coordinate: sigma_h on the hands, sigma_c on target and obstacles (the paper's
+    sigma * xi per step, with sigma read as a rate per sqrt(second) so that Q scales with tau).
+    """
+    q = [p.sigma_h**2] * 4 + [p.sigma_c**2] * 10
+    return np.asarray(q) * p.tau
