@@ -24,6 +24,11 @@ STAGE_OUTPUTS = ("f", "l", "f_x", "f_u", "l_x", "l_u", "l_xx", "l_uu", "l_ux")
 # Second-order term of DDP: Hessian of  lam^T f(x, u) + l(x, u)  with lam = V_x of the next stage.
 LAGRANGIAN_OUTPUTS = ("h_xx", "h_uu", "h_ux")
 TERMINAL_OUTPUTS = ("lf", "lf_x", "lf_xx")
+# The per-stage functions the solvers call, and so the ones compiled to C.  The batched versions
+# (maps over the N stages, the rollout) are built around whichever versions are in use, so a
+# compiled library does not depend on N (the single-derivative functions f_x, l_x, ... are for
+# users and tests and stay symbolic).
+COMPILED_FUNCTIONS = ("f", "l", "lf", "stage_derivatives", "lagrangian_hessian", "terminal_derivatives")
 
 
 def _sym_like(fun: ca.Function, i: int, name: str):
@@ -60,7 +65,13 @@ class OptimalControlProblem:
             raise ValueError(f"N must be >= 1, got {self.N}")
         self.N = int(self.N)
         if not self.functions:
-            self.functions = derivative_functions(self.f, self.l, self.lf, self.N)
+            self.functions = derivative_functions(self.f, self.l, self.lf)
+            self.functions.update(batched_functions(self.functions, self.N))
+
+    def use_functions(self, replacements: dict[str, ca.Function]):
+        """Swap in other versions (e.g. compiled) of per-stage functions and rebuild the batched ones."""
+        self.functions.update(replacements)
+        self.functions.update(batched_functions(self.functions, self.N))
 
     # --- numpy evaluation -------------------------------------------------------------
     def rollout(self, U: np.ndarray, x0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
@@ -121,14 +132,12 @@ def _unbatch(raw: dict, N: int, nx: int, nu: int) -> dict[str, np.ndarray]:
     return res
 
 
-def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function, N: int) -> dict[str, ca.Function]:
-    """Every derivative function a solver of this package uses, symbolic, keyed by name.
+def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function) -> dict[str, ca.Function]:
+    """Every per-stage derivative function a solver of this package uses, symbolic, keyed by name.
 
-    Per stage: f_x, f_u, l_x, l_u, l_xx, l_uu, l_ux; terminal lf_x, lf_xx; the Hessian blocks of
-    lam^T f + l (so that DDP's second-order dynamics term never forms the 3-tensor f_xx);
-    combined functions `stage_derivatives`, `lagrangian_hessian`, `terminal_derivatives`; their
-    maps over N stages (`*_map`, serial evaluation: the generated C loops over stages); and a
-    `rollout` (mapaccum of f with the stage costs) for the forward pass.
+    f_x, f_u, l_x, l_u, l_xx, l_uu, l_ux; terminal lf_x, lf_xx; the Hessian blocks of
+    lam^T f + l (so that DDP's second-order dynamics term never forms the 3-tensor f_xx); and the
+    combined functions `stage_derivatives`, `lagrangian_hessian`, `terminal_derivatives`.
     """
     x = _sym_like(f, 0, "x")
     u = _sym_like(f, 1, "u")
@@ -173,17 +182,22 @@ def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function, N: int
     fun["terminal_derivatives"] = ca.Function(
         "terminal_derivatives", [xf], [lfx, dense(lf_x), dense(lf_xx)], ["x"], list(TERMINAL_OUTPUTS)
     )
-    fun["stage_derivatives_map"] = fun["stage_derivatives"].map("stage_derivatives_map", "serial", N, [], [])
-    fun["lagrangian_hessian_map"] = fun["lagrangian_hessian"].map("lagrangian_hessian_map", "serial", N, [], [])
-    fun["l_map"] = fun["l"].map("l_map", "serial", N, [], [])
-
-    # Rollout: x_{k+1} = f(x_k, u_k) accumulated over the horizon, with the stage costs.
-    xs = type(x).sym("x", nx)
-    us = type(x).sym("u", u.size1())
-    step = ca.Function("rollout_step", [xs, us], [f(xs, us), l(xs, us)])
-    acc = step.mapaccum("rollout_acc", N)
-    X0 = type(x).sym("x0", nx)
-    Us = type(x).sym("U", u.size1(), N)
-    Xn, L = acc(X0, Us)
-    fun["rollout"] = ca.Function("rollout", [X0, Us], [Xn, L, lf(Xn[:, -1])], ["x0", "U"], ["X", "L", "lf"])
     return fun
+
+
+def batched_functions(fun: dict[str, ca.Function], N: int) -> dict[str, ca.Function]:
+    """Maps of the per-stage functions over N stages (`*_map`, serial: one call loops over the
+    stages in C, or in CasADi's virtual machine) and a `rollout` (mapaccum of f with the stage
+    costs) for the forward pass.  Works on symbolic and compiled (external) functions alike."""
+    out = {}
+    out["stage_derivatives_map"] = fun["stage_derivatives"].map("stage_derivatives_map", "serial", N, [], [])
+    out["lagrangian_hessian_map"] = fun["lagrangian_hessian"].map("lagrangian_hessian_map", "serial", N, [], [])
+    out["l_map"] = fun["l"].map("l_map", "serial", N, [], [])
+    nx, nu = fun["f"].size1_in(0), fun["f"].size1_in(1)
+    xs, us = ca.MX.sym("x", nx), ca.MX.sym("u", nu)
+    step = ca.Function("rollout_step", [xs, us], [fun["f"](xs, us), fun["l"](xs, us)])
+    acc = step.mapaccum("rollout_acc", N)
+    X0, Us = ca.MX.sym("x0", nx), ca.MX.sym("U", nu, N)
+    Xn, L = acc(X0, Us)
+    out["rollout"] = ca.Function("rollout", [X0, Us], [Xn, L, fun["lf"](Xn[:, -1])], ["x0", "U"], ["X", "L", "lf"])
+    return out

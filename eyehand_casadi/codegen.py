@@ -1,0 +1,178 @@
+"""Code generation: CasADi functions -> C -> a shared library, compiled once and cached.
+
+`compile_functions` writes every given function into one C file (casadi.CodeGenerator), compiles
+it with the system compiler and loads each function back with casadi.external.  Libraries are
+cached in a user cache directory under a key that hashes the serialized functions, the flags,
+the compiler's identity and the CasADi version, so a second run compiles nothing.
+
+Safety of the cache: a library is built in a private temporary directory and moved into place
+with os.replace (atomic on one file system), and its SHA-256 is recorded in a manifest written
+the same way after it.  A cached library is used only when its manifest exists and its hash
+matches, so neither a build killed midway nor two processes building at once can leave a broken
+library that is later loaded; a library that fails the check or fails to load is rebuilt.
+With no working compiler, the symbolic functions are returned with a one-line warning.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import casadi as ca
+
+
+@dataclass
+class BuildInfo:
+    compiled: bool       # False: fell back to CasADi's own evaluation
+    cached: bool         # True: an existing library was loaded, nothing was compiled
+    build_time_s: float  # code generation + compilation (0 when cached)
+    load_time_s: float
+    library: str | None
+    key: str | None
+    compiler: str
+    flags: str
+    message: str = ""
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def default_cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "eyehand-casadi"
+
+
+def compiler_identity(compiler: str) -> str | None:
+    """The first line of `compiler --version`, or None if the compiler cannot be run."""
+    argv = shlex.split(compiler)
+    if not argv or shutil.which(argv[0]) is None:
+        return None
+    try:
+        out = subprocess.run(argv + ["--version"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if out.returncode != 0:
+        return None
+    lines = out.stdout.strip().splitlines()
+    return lines[0] if lines else argv[0]
+
+
+def cache_key(functions: dict[str, ca.Function], compiler_id: str, flags: str) -> str:
+    h = hashlib.sha256()
+    for name in sorted(functions):
+        h.update(name.encode())
+        h.update(functions[name].serialize().encode())
+    h.update(f"|{compiler_id}|{flags}|casadi {ca.__version__}|".encode())
+    return h.hexdigest()
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _write_atomic(path: Path, data: bytes):
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _load(names, lib: Path) -> dict[str, ca.Function]:
+    return {name: ca.external(name, str(lib)) for name in names}
+
+
+def _valid_entry(lib: Path, manifest: Path) -> bool:
+    if not (lib.is_file() and manifest.is_file()):
+        return False
+    try:
+        meta = json.loads(manifest.read_text())
+        return meta.get("sha256") == _sha256_file(lib)
+    except (OSError, ValueError):
+        return False
+
+
+def _build(functions: dict[str, ca.Function], name: str, compiler: str, flags: str, lib: Path, manifest: Path, meta: dict):
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f"{name}-build-", dir=lib.parent) as tmp:
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        for fun in functions.values():
+            cg.add(fun)
+        cg.generate(tmp + os.sep)
+        c_file = Path(tmp) / f"{name}.c"
+        out = Path(tmp) / f"{name}.so"
+        cmd = shlex.split(compiler) + shlex.split(flags) + ["-shared", "-fPIC", "-o", str(out), str(c_file), "-lm"]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            err = (res.stderr or res.stdout).strip().splitlines()
+            raise RuntimeError(f"{shlex.join(cmd[:1])} failed: {err[0] if err else 'no message'}")
+        # Move the finished library into place first, then the manifest that vouches for it: a
+        # reader that finds a manifest always finds the library it describes.
+        os.replace(out, lib)
+        meta = dict(meta, sha256=_sha256_file(lib), c_bytes=c_file.stat().st_size)
+        _write_atomic(manifest, json.dumps(meta, indent=1).encode())
+
+
+def compile_functions(
+    functions: dict[str, ca.Function],
+    name: str,
+    compiler: str = "cc",
+    flags: str = "-O1",
+    cache_dir: str | Path | None = None,
+    log=None,
+) -> tuple[dict[str, ca.Function], BuildInfo]:
+    """Compiled versions of `functions` (same names and signatures) and how they were obtained."""
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    cache = Path(cache_dir) if cache_dir else default_cache_dir()
+    comp_id = compiler_identity(compiler)
+    if comp_id is None:
+        msg = f"warning: C compiler {compiler!r} not found; evaluating derivatives with CasADi's virtual machine (slower)"
+        log(msg)
+        return dict(functions), BuildInfo(False, False, 0.0, 0.0, None, None, compiler, flags, msg)
+    key = cache_key(functions, comp_id, flags)
+    lib = cache / f"{name}-{key[:20]}.so"
+    manifest = lib.with_suffix(".json")
+    meta = {"name": name, "key": key, "compiler": comp_id, "flags": flags, "casadi": ca.__version__,
+            "functions": sorted(functions)}
+
+    if _valid_entry(lib, manifest):
+        t0 = time.perf_counter()
+        try:
+            loaded = _load(functions, lib)
+            return loaded, BuildInfo(True, True, 0.0, time.perf_counter() - t0, str(lib), key, comp_id, flags,
+                                     "cached library loaded")
+        except RuntimeError:
+            log(f"warning: cached library {lib} failed to load; rebuilding")
+    elif lib.exists():
+        log(f"warning: cached library {lib} does not match its manifest; rebuilding")
+
+    t0 = time.perf_counter()
+    try:
+        _build(functions, name, compiler, flags, lib, manifest, meta)
+    except (RuntimeError, OSError) as e:
+        msg = f"warning: code generation failed ({e}); evaluating derivatives with CasADi's virtual machine"
+        log(msg)
+        return dict(functions), BuildInfo(False, False, time.perf_counter() - t0, 0.0, None, key, compiler, flags, msg)
+    build_time = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    loaded = _load(functions, lib)
+    return loaded, BuildInfo(True, False, build_time, time.perf_counter() - t1, str(lib), key, comp_id, flags,
+                             f"compiled in {build_time:.1f} s")
