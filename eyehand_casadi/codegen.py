@@ -40,6 +40,7 @@ class BuildInfo:
     compiler: str
     flags: str
     message: str = ""
+    model_time_s: float = 0.0  # building the symbolic model and its derivative functions
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -124,6 +124,12 @@ def _type_name(v) -> str:
 def _check_field(key: str, value, spec: Field):
     kind = spec.kind
     if kind == "float":
+        if isinstance(value, str):
+            # PyYAML (YAML 1.1) reads 1e-3 without a dot as a string; accept what float() reads.
+            try:
+                value = float(value)
+            except ValueError:
+                pass
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{key}: expected a number, got {_type_name(value)} {value!r}")
         value = float(value)
