@@ -56,6 +56,8 @@ SCHEMA: dict[str, Any] = {
     },
     "belief": Field("str", choices=("isotropic", "diagonal", "full")),
     "model": {
+        "latency_model": Field("str", choices=("paper", "gaussian")),
+        "latency_speed": POS,
         "alpha_k": NONNEG,
         "norm_eps": POS,
         "latency_norm": Field("str", choices=("paper", "shifted")),
@@ -100,6 +102,15 @@ SCHEMA: dict[str, Any] = {
         "tol_grad": NONNEG,
         "regularization": Field("str", choices=("quu", "vxx")),
         "verbose": Field("int", lambda n: 0 <= n <= 2, "0, 1 or 2"),
+    },
+    "search": {
+        "enabled": Field("bool"),
+        "include_plain": Field("bool"),
+        "orders": Field("orders"),
+        "lead_times_s": Field("list_float", lambda xs: len(xs) > 0, "a non-empty list of times in seconds"),
+        "target_delays_s": Field("list_float", lambda xs: len(xs) > 0, "a non-empty list of times in seconds"),
+        "min_dwell_s": NONNEG,
+        "workers": Field("int", _nonneg, "an integer >= 0 (0: all cores)"),
     },
     "codegen": {
         "enabled": Field("bool"),
@@ -154,6 +165,21 @@ def _check_field(key: str, value, spec: Field):
     elif kind == "list_str":
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             raise ConfigError(f"{key}: expected a list of strings, got {value!r}")
+    elif kind == "list_float":
+        if not isinstance(value, list) or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
+            raise ConfigError(f"{key}: expected a list of numbers, got {value!r}")
+        value = [float(v) for v in value]
+    elif kind == "orders":
+        from .guesses import ORDER_TOKENS
+
+        if not isinstance(value, list) or not value or not all(isinstance(o, list) and o for o in value):
+            raise ConfigError(f"{key}: expected a non-empty list of gaze orders, each a list of {', '.join(ORDER_TOKENS)}")
+        for o in value:
+            for tok in o:
+                if tok not in ORDER_TOKENS:
+                    hint = difflib.get_close_matches(str(tok), ORDER_TOKENS, 1)
+                    dym = f" (did you mean {hint[0]!r}?)" if hint else ""
+                    raise ConfigError(f"{key}: unknown element {tok!r} in order {o}; expected one of {', '.join(ORDER_TOKENS)}{dym}")
     elif kind == "point":
         value = _point(key, value)
     elif kind == "gate":

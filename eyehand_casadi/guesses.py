@@ -12,6 +12,10 @@ import numpy as np
 from .model import layout
 from .model.parameters import Scene
 
+# Elements a gaze schedule can name: the gate whose hand reaches it first on the guess, the other
+# gate, a gate by side, the target.
+ORDER_TOKENS = ("first_gate", "second_gate", "left_gate", "right_gate", "target")
+
 
 def gate_midpoints(scene: Scene) -> dict[str, np.ndarray]:
     ob = np.asarray(scene.obstacles, dtype=float)

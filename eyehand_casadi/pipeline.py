@@ -122,16 +122,76 @@ def write_run(out_dir: Path, cfg: dict, arrays: dict, summary: dict):
     write_json_atomic(out_dir / "summary.json", summary)
 
 
-def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log) -> tuple[SolverResult, dict]:
-    """Solve with the config's solver; returns the result and extra summary fields."""
-    from .guesses import plain_guess
+def ddp_options(cfg: dict, verbose: int, echo=log):
+    from .solvers.ddp import DDPOptions
 
-    U0 = plain_guess(problem.scene, problem.N, problem.params.tau)
-    t0 = time.perf_counter()
-    X, cost = problem.ocp.rollout(U0)
-    result = SolverResult(solver="rollout", X=X, U=U0, cost=cost, status="initial_guess", iterations=0,
-                          wall_time_s=time.perf_counter() - t0, cost_history=[cost])
-    return result, {}
+    sv = cfg["solver"]
+    return DDPOptions(method=sv["name"], regularization=sv["regularization"], max_iterations=sv["max_iterations"],
+                      tol_cost=sv["tol_cost"], tol_grad=sv["tol_grad"], verbose=verbose, print_fn=echo)
+
+
+def print_iteration_table(result: SolverResult, echo=log):
+    """The iteration table of a finished DDP solve, from its log (the search runs starts silently
+    in parallel, then shows the winner's table)."""
+    echo(" iter        cost    expected      actual    alpha    lambda      grad  time[s]")
+
+    def e(v, w=12, fmt="{:.5e}"):
+        return ("-" if v is None else fmt.format(v)).rjust(w)
+
+    if result.cost_history:
+        echo(f"{0:5d}{e(result.cost_history[0])}{e(None)}{e(None)}{e(None, 9)}{e(None, 10)}{e(None, 10)}{e(None, 9)}")
+    for row in result.info.get("log", []):
+        if not row.get("accepted"):
+            continue
+        echo(f"{row['iter']:5d}{e(row.get('cost'))}{e(row.get('expected'))}{e(row.get('actual'))}"
+             f"{e(row.get('alpha'), 9, '{:.2e}')}{e(row.get('lambda'), 10, '{:.2e}')}"
+             f"{e(row.get('grad'), 10, '{:.2e}')}{e(row.get('time'), 9, '{:.3f}')}")
+
+
+def print_timings(result: SolverResult, echo=log):
+    t = result.info.get("timings", {})
+    if t:
+        echo("time: " + ", ".join(f"{k} {v:.3f} s" for k, v in t.items() if isinstance(v, float) and k != "per_iteration"))
+
+
+def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log) -> tuple[SolverResult, dict]:
+    """Solve with the config's solver, through the gaze-schedule search when enabled.
+
+    Returns the best result and the extra summary fields (`starts`, `best_start`, certificate).
+    """
+    from .guesses import plain_guess
+    from .search import build_starts, run_search, starts_summary
+    from .solvers.ddp import solve_ddp
+
+    name = cfg["solver"]["name"]
+    verbose = cfg["solver"]["verbose"]
+    if name not in ("ddp", "ilqr"):
+        raise NotImplementedError(f"solver {name}")
+    sc = cfg["search"]
+    extra = {}
+    if sc["enabled"]:
+        starts = build_starts(problem, sc)
+        echo(f"search: {len(starts)} starts ({'plain + ' if sc['include_plain'] else ''}gaze orders x lead times x "
+             f"target delays), solver {name}")
+        opts = ddp_options(cfg, 0, echo)
+        t0 = time.perf_counter()
+        best, results = run_search(starts, lambda U0: solve_ddp(problem.ocp, U0=U0, options=opts), sc["workers"], echo)
+        wall = time.perf_counter() - t0
+        result = results[best]
+        extra["starts"] = starts_summary(starts, results)
+        extra["best_start"] = {"index": best, "name": starts[best].name}
+        extra["search_time_s"] = wall
+        echo(f"search: best start {best + 1} ({starts[best].name}), cost {result.cost:.6g}; {wall:.1f} s in all")
+        if verbose >= 1:
+            echo(f"iterations of the best start:")
+            print_iteration_table(result, echo)
+    else:
+        U0 = plain_guess(problem.scene, problem.N, problem.params.tau)
+        result = solve_ddp(problem.ocp, U0=U0, options=ddp_options(cfg, verbose, echo))
+    if verbose >= 1:
+        print_timings(result, echo)
+    extra["certificate_min_eig_quu"] = result.info.get("certificate_min_eig_quu")
+    return result, extra
 
 
 def write_figures(out_dir: Path, cfg: dict, arrays: dict, metrics: dict, result: SolverResult, echo=log) -> list[str]:
@@ -142,7 +202,7 @@ def write_figures(out_dir: Path, cfg: dict, arrays: dict, metrics: dict, result:
     for fn, name in ((plots.plot_plane, "plane"), (plots.plot_time, "time"), (plots.plot_uncertainty, "uncertainty")):
         paths, _ = fn(arrays, metrics, out_dir / f"{name}.png", formats=formats)
         written += [str(p) for p in paths]
-    grad = [e.get("grad_norm") for e in result.info.get("log", [])] or None
+    grad = [e.get("grad") for e in result.info.get("log", []) if e.get("accepted")] or None
     paths, _ = plots.plot_convergence(result.cost_history, grad, out_dir / "convergence.png", formats=formats)
     written += [str(p) for p in paths]
     if cfg["output"]["animate"]:

@@ -11,7 +11,10 @@ horizon:
 belief: isotropic            # isotropic (7 variances) | diagonal (14) | full (105, the general EKF); all exact here (MODEL.md)
 
 model:
-  # Eq. 5: k' = tau + k / (1 + alpha_k |a_e|)
+  # Latency k, time since the last saccade.  paper: eq. 5, k' = tau + k / (1 + alpha_k |a_e|)
+  # gaussian: k' = tau + k exp(-|a_e|^2 / (latency_speed tau)^2), same regimes, bounded curvature
+  latency_model: gaussian    # paper's form keeps DDP regularised at lambda ~1e4 in the saccadic basin and unconverged after 300 iterations (README)
+  latency_speed: 1.0         # gaussian: eye speed (scene widths/s, ~45 deg/s) that resets k; the saccade threshold of the analysis
   alpha_k: 1000.0            # paper's value
   norm_eps: 1.0e-5           # smoothing of |a_e| = sqrt(a.a + eps^2); small so vision settles at a fixation (MODEL.md)
   latency_norm: shifted      # paper: sqrt(a.a+eps^2) | shifted: minus eps, exactly 0 at rest so k grows by tau per still step
@@ -62,6 +65,17 @@ solver:
   tol_grad: 1.0e-6           # normalised feed-forward size
   regularization: quu        # quu | vxx (Levenberg-Marquardt)
   verbose: 1                 # 0 silent, 1 iteration table, 2 more
+
+search:                      # outer search over gaze schedules (local solvers keep the saccade timing of their guess)
+  enabled: true
+  include_plain: true        # also solve from the still-gaze guess (the trap's basin), for comparison
+  orders:                    # gaze orders tried; tokens: first_gate, second_gate, left_gate, right_gate, target
+    - [first_gate, second_gate, target]
+    - [second_gate, first_gate, target]
+  lead_times_s: [0.6, 0.3]   # gaze enters a gate this long before its hand reaches it (on the guess)
+  target_delays_s: [0.1]     # gaze jumps to the target this long after the last gate's hand passed
+  min_dwell_s: 0.2           # at least this long between two jumps of a guess
+  workers: 0                 # processes; 0: all cores
 
 codegen:
   enabled: true              # generate C for the derivatives, compile and load it back

@@ -27,11 +27,27 @@ def gaze_speed_measure(a_e, p: ModelParameters):
     return n
 
 
+def latency_step(k, a_e, p: ModelParameters):
+    """The time since the last saccade after one step.
+
+    "paper" (eq. 5): k' = tau + k / (1 + alpha_k |a_e|), |a_e| smoothed (see gaze_speed_measure).
+    "gaussian": k' = tau + k exp(-|a_e|^2 / (v_k tau)^2), v_k = latency_speed.  The same two
+    regimes (k integrates linearly while the eye is still, drops to ~tau during a saccade), but
+    smooth without an eps and with a bounded curvature in the eye's step, ~2 k / (v_k tau)^2
+    instead of alpha_k k / eps ~ 1e8, which is what makes eq. 5 concave in the eye's step size
+    and keeps second-order solvers heavily regularised (MODEL.md).  The threshold is a speed, so
+    the reset does not depend on tau.
+    """
+    if p.latency_model == "gaussian":
+        r2 = ca.dot(a_e, a_e) / (p.latency_speed * p.tau) ** 2
+        return p.tau + k * ca.exp(-r2)
+    return p.tau + k / (1 + p.alpha_k * gaze_speed_measure(a_e, p))
+
+
 def mean_step(s, a, p: ModelParameters):
-    """Eq. 2 and eq. 5: hands and gaze move by their displacement, the scene stays, and
-    k' = tau + k / (1 + alpha_k |a_e|)."""
-    a_e = a[4:6]
-    k_next = p.tau + s[layout.K] / (1 + p.alpha_k * gaze_speed_measure(a_e, p))
+    """Eq. 2 and eq. 5: hands and gaze move by their displacement, the scene stays, and the
+    latency k follows `latency_step`."""
+    k_next = latency_step(s[layout.K], a[4:6], p)
     return ca.vertcat(s[0:6] + a, k_next, s[layout.TARGET:])
 
 

@@ -19,7 +19,9 @@ import numpy as np
 class ModelParameters:
     # Time step (s).
     tau: float
-    # Eq. 5: latency k' = tau + k / (1 + alpha_k |a_e|).
+    # Eq. 5: latency k' = tau + k / (1 + alpha_k |a_e|) ("paper"), or the smooth "gaussian" reset.
+    latency_model: str = "paper"
+    latency_speed: float = 1.0      # gaussian: eye speed (scene widths/s) at which k is reset
     alpha_k: float = 1000.0
     norm_eps: float = 1e-5          # smooth |a_e| = sqrt(a.a + eps^2)
     latency_norm: str = "shifted"   # "paper": sqrt(a.a+eps^2); "shifted": that minus eps (0 at rest)
