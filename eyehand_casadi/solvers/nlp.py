@@ -1,0 +1,451 @@
+"""Direct multiple shooting: the optimal-control problem as one sparse NLP, solved by Ipopt or fatrop.
+
+Nothing here knows about eyes and hands.  The transcription of an `OptimalControlProblem` is
+
+    decision variables  w = (x_0, u_0, x_1, u_1, ..., x_{N-1}, u_{N-1}, x_N)     (stage order)
+    parameter           p = x0 (the given initial state)
+    minimise            sum_k l(x_k, u_k) + lf(x_N)
+    subject to          g = ( x_1 - f(x_0, u_0),                                  gap 0
+                              x_0 - x0,                                            initial state
+                              x_2 - f(x_1, u_1), ..., x_N - f(x_{N-1}, u_{N-1}) ) = 0
+
+built from the very functions `problem.functions["f"]`, `["l"]`, `["lf"]` (mapped over the N stages,
+so the graph holds one copy of each stage function, whatever N); see `model_functions` for the
+case of compiled externals without derivatives.  This order is what fatrop's
+structure detection (`structure_detection="auto"`) needs: every stage's gap-closing constraint
+`x_{k+1} - F(x_k, u_k)` (coefficient exactly +I on x_{k+1}) first, then that stage's other
+equalities; the initial-state constraint is a "path" constraint of stage 0 and therefore sits right
+after gap 0.  Ipopt gets the same NLP.
+
+Multipliers: CasADi's Lagrangian is  J + lam_g^T g.  With g_k = x_{k+1} - f(x_k, u_k) and
+g_init = x_0 - x0 this is  J + sum_k (-lam_g,k)^T (f - x_{k+1}) + (-lam_g,init)^T (x0 - x_0),
+so the costates of `SolverResult` (lam_k = V_x(x_k)) are minus the corresponding lam_g blocks:
+costates[0] = -lam_g[init], costates[k+1] = -lam_g[gap k].
+
+Choice of symbolic representation, measured with casadi 3.8.2 (one core) on a random 17-state,
+6-control nonlinear model, N = 200, 4 Newton iterations (build = nlpsol construction incl. any JIT
+compile; light/heavy = f with ~1.3k/~3.8k SX instructions):
+
+                                 light: build  per iter      heavy: build  per iter
+    MX + map (default)                  0.3 s    50-57 ms           0.4 s   150-170 ms
+    SX, expand=True                     4-5 s    13-22 ms          38-40 s  160-220 ms
+    MX + map, codegen=True (-O1)        3 s      15-32 ms            5 s     50-60 ms
+    (codegen with codegen_max_num_dir=1; with CasADi's default of 64 the compile takes 11/40 s)
+
+(lower ends: fatrop, upper: Ipopt).  Expanding forms the whole-horizon SX Hessian symbolically,
+which is what makes it slow to build; MX + map holds one stage copy, and its generated C is one
+stage function plus a loop.  Default: MX + map; expand for many solves of one small problem;
+codegen for long solves of a big one.
+"""
+from __future__ import annotations
+
+import time
+import weakref
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .result import SolverResult
+
+SOLVERS = ("ipopt", "fatrop")
+
+# Ipopt defaults of this package (anything here can be overridden by NLPOptions.ipopt_options).
+DEFAULT_IPOPT_OPTIONS: dict[str, Any] = {
+    "hessian_approximation": "exact",
+    "linear_solver": "mumps",
+    "acceptable_tol": 1e-7,
+    "acceptable_iter": 15,
+    "nlp_scaling_method": "gradient-based",
+    "sb": "yes",  # no banner
+}
+# Applied on top when multipliers are given (costates_init): start from the given primal-dual point.
+DEFAULT_IPOPT_WARM_START_OPTIONS: dict[str, Any] = {
+    "warm_start_init_point": "yes",
+    "warm_start_bound_push": 1e-9,
+    "warm_start_bound_frac": 1e-9,
+    "warm_start_slack_bound_push": 1e-9,
+    "warm_start_slack_bound_frac": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+    "mu_init": 1e-9,
+}
+DEFAULT_FATROP_OPTIONS: dict[str, Any] = {}
+
+
+@dataclass
+class NLPOptions:
+    """Options of `solve_nlp`.
+
+    tol, max_iter: passed to both solvers (Ipopt `tol`/`max_iter`, fatrop `tol`/`max_iter`).
+    verbose: print the solver's own iteration table (Ipopt print_level 5, fatrop print_level 5).
+    expand: None or False builds the NLP from MX calls of the mapped stage functions; True expands
+        it to SX (only possible when f, l, lf are SX functions; slower to build, faster to evaluate).
+    codegen: JIT-compile the NLP's functions to C (nlpsol jit=True, compiler `compiler`,
+        `codegen_flags`).  Needs a C compiler on PATH.  codegen_max_num_dir sets the oracle's
+        max_num_dir (directional derivatives per sweep): 1 keeps the generated derivative code
+        small, which cuts compile time ~10x against CasADi's default 64 at similar speed.
+    ipopt_options / fatrop_options: solver options, merged over the package defaults
+        (DEFAULT_IPOPT_OPTIONS / DEFAULT_FATROP_OPTIONS), e.g. {"mu_init": 1e-3,
+        "nlp_scaling_method": "none", "max_cpu_time": 60}.
+    warm_start_options: Ipopt options added when multipliers are given (costates_init),
+        merged over DEFAULT_IPOPT_WARM_START_OPTIONS.
+    casadi_options: extra nlpsol (CasADi-level) options.
+    """
+
+    tol: float = 1e-9
+    max_iter: int = 500
+    verbose: bool = False
+    expand: bool | None = None
+    codegen: bool = False
+    compiler: str = "shell"
+    codegen_flags: tuple[str, ...] = ("-O1",)
+    codegen_max_num_dir: int | None = 1
+    ipopt_options: dict[str, Any] = field(default_factory=dict)
+    fatrop_options: dict[str, Any] = field(default_factory=dict)
+    warm_start_options: dict[str, Any] = field(default_factory=dict)
+    casadi_options: dict[str, Any] = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------------------------------------
+# Per-problem cache (transcription, solvers, KKT function), dropped when the problem is collected.
+# Keyed by id(problem) and the ids of its f, l, lf, so replacing problem.functions by compiled ones
+# rebuilds.
+_CACHE: dict[int, dict] = {}
+
+
+def _problem_cache(problem) -> dict:
+    pid = id(problem)
+    funs = problem.functions
+    key = (id(funs["f"]), id(funs["l"]), id(funs["lf"]))
+    entry = _CACHE.get(pid)
+    if entry is None or entry["ref"]() is not problem:
+        entry = {"ref": weakref.ref(problem), "key": key, "data": {}}
+        _CACHE[pid] = entry
+        weakref.finalize(problem, _CACHE.pop, pid, None)
+    elif entry["key"] != key:
+        entry["key"] = key
+        entry["data"] = {}
+    return entry["data"]
+
+
+def _second_order_ok(fun: ca.Function) -> bool:
+    """Can CasADi form second derivatives through `fun`? (an External compiled without its
+    derivative functions cannot)."""
+    if fun.is_a("SXFunction") or fun.is_a("MXFunction"):
+        return True
+    try:
+        args = [ca.MX.sym(f"a{i}", fun.sparsity_in(i)) for i in range(fun.n_in())]
+        out = fun(*args)
+        out = out if isinstance(out, (list, tuple)) else [out]
+        z = ca.vertcat(*[ca.vec(a) for a in args])
+        w = ca.MX.sym("w", out[0].numel())
+        ca.hessian(ca.dot(w, ca.vec(out[0])), z)
+        return True
+    except RuntimeError:
+        return False
+
+
+def model_functions(problem) -> tuple[ca.Function, ca.Function, ca.Function, str]:
+    """f, l, lf the NLP is built from, and where they come from.
+
+    problem.functions["f"], ["l"], ["lf"] when CasADi can differentiate them twice (symbolic, or
+    externals that carry their derivatives); otherwise (e.g. externals compiled by
+    eyehand_casadi.codegen, which hold no derivative code) the problem's own f, l, lf fields, i.e.
+    the symbolic model those externals were compiled from.  Use NLPOptions(codegen=True) to get
+    compiled NLP derivatives in that case.
+    """
+    cache = _problem_cache(problem)
+    if "model_functions" not in cache:
+        funs = [problem.functions[n] for n in ("f", "l", "lf")]
+        if all(_second_order_ok(fn) for fn in funs):
+            cache["model_functions"] = (*funs, "problem.functions")
+        else:
+            own = [problem.f, problem.l, problem.lf]
+            if not all(_second_order_ok(fn) for fn in own):
+                raise ValueError("neither problem.functions['f'/'l'/'lf'] nor problem.f/l/lf can be "
+                                 "differentiated twice by CasADi; the NLP needs exact Hessians")
+            cache["model_functions"] = (*own, "problem.f/l/lf (problem.functions not differentiable)")
+    return cache["model_functions"]
+
+
+def _all_sx(problem) -> bool:
+    return all(fn.is_a("SXFunction") for fn in model_functions(problem)[:3])
+
+
+# ------------------------------------------------------------------------------------------------
+# Layout helpers: w <-> (X, U) and lam_g <-> costates.
+def pack_primal(X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """w = (x_0, u_0, ..., x_{N-1}, u_{N-1}, x_N) from X (N+1, nx) and U (N, nu)."""
+    X = np.asarray(X, dtype=float)
+    U = np.asarray(U, dtype=float)
+    return np.concatenate([np.hstack([X[:-1], U]).ravel(), X[-1]])
+
+
+def unpack_primal(w: np.ndarray, N: int, nx: int, nu: int) -> tuple[np.ndarray, np.ndarray]:
+    w = np.asarray(w, dtype=float).ravel()
+    XU = w[: N * (nx + nu)].reshape(N, nx + nu)
+    X = np.vstack([XU[:, :nx], w[N * (nx + nu):][None, :]])
+    return X, XU[:, nx:].copy()
+
+
+def costates_from_lam_g(lam_g: np.ndarray, N: int, nx: int) -> np.ndarray:
+    """costates (N+1, nx) in the SolverResult convention from CasADi's lam_g (see module doc)."""
+    blocks = -np.asarray(lam_g, dtype=float).ravel().reshape(N + 1, nx)  # rows: gap0, init, gap1..
+    lam = np.empty_like(blocks)
+    lam[0] = blocks[1]
+    lam[1] = blocks[0]
+    lam[2:] = blocks[2:]
+    return lam
+
+
+def lam_g_from_costates(costates: np.ndarray, N: int, nx: int) -> np.ndarray:
+    lam = np.asarray(costates, dtype=float).reshape(N + 1, nx)
+    blocks = np.empty_like(lam)
+    blocks[0] = -lam[1]
+    blocks[1] = -lam[0]
+    blocks[2:] = -lam[2:]
+    return blocks.ravel()
+
+
+# ------------------------------------------------------------------------------------------------
+def _transcription(problem) -> dict:
+    """The NLP {x, p, f, g} as MX, calling the mapped model functions (one stage copy each)."""
+    N, nx, nu = problem.N, problem.nx, problem.nu
+    w = ca.MX.sym("w", N * (nx + nu) + nx)
+    x0 = ca.MX.sym("x0", nx)
+    XU = ca.reshape(w[: N * (nx + nu)], nx + nu, N)
+    X = XU[:nx, :]
+    U = XU[nx:, :]
+    xN = w[N * (nx + nu):]
+    f, l, lf, _ = model_functions(problem)
+    f_map = f.map("f_stages", "serial", N, [], [])
+    l_map = l.map("l_stages", "serial", N, [], [])
+    gaps = ca.horzcat(X[:, 1:], xN) - f_map(X, U)  # (nx, N): x_{k+1} - f(x_k, u_k)
+    g = ca.vertcat(gaps[:, 0], X[:, 0] - x0, ca.vec(gaps[:, 1:]))
+    J = ca.sum2(l_map(X, U)) + lf(xN)
+    return {"x": w, "p": x0, "f": J, "g": g}
+
+
+def _nlpsol_options(problem, solver: str, opts: NLPOptions, warm_start: bool) -> dict[str, Any]:
+    """The nlpsol options dict for this solver and option set."""
+    expand = bool(opts.expand)
+    if expand and not _all_sx(problem):
+        raise ValueError("expand=True needs f, l, lf to be SX functions")
+    copts: dict[str, Any] = {"expand": expand, "print_time": bool(opts.verbose), "error_on_fail": False}
+    if opts.codegen:
+        copts.update({"jit": True, "compiler": opts.compiler,
+                      "jit_options": {"flags": list(opts.codegen_flags), "verbose": False}})
+        if opts.codegen_max_num_dir is not None:
+            copts["oracle_options"] = {"max_num_dir": int(opts.codegen_max_num_dir)}
+    if solver == "ipopt":
+        iopts = dict(DEFAULT_IPOPT_OPTIONS)
+        iopts.update({"tol": opts.tol, "max_iter": int(opts.max_iter),
+                      "print_level": 5 if opts.verbose else 0})
+        if warm_start:
+            iopts.update(DEFAULT_IPOPT_WARM_START_OPTIONS)
+            iopts.update(opts.warm_start_options)
+        iopts.update(opts.ipopt_options)
+        copts["ipopt"] = iopts
+    else:
+        fopts = dict(DEFAULT_FATROP_OPTIONS)
+        fopts.update({"tol": opts.tol, "max_iter": int(opts.max_iter),
+                      "print_level": 5 if opts.verbose else 0})
+        fopts.update(opts.fatrop_options)
+        copts.update({"structure_detection": "auto", "equality": [True] * ((problem.N + 1) * problem.nx),
+                      "fatrop": fopts})
+    copts.update(opts.casadi_options)
+    return copts
+
+
+def _cached_nlpsol(problem, solver: str, opts: NLPOptions, warm_start: bool) -> tuple[ca.Function, float]:
+    """(nlpsol, build time), built once per problem, solver and option set.
+
+    The cache holds CasADi objects only (never the problem), so it does not keep problems alive.
+    """
+    cache = _problem_cache(problem)
+    key = (solver, bool(warm_start), repr(opts))
+    solvers = cache.setdefault("nlpsol", {})
+    if key not in solvers:
+        t0 = time.perf_counter()
+        if "transcription" not in cache:
+            cache["transcription"] = _transcription(problem)
+        copts = _nlpsol_options(problem, solver, opts, warm_start)
+        fn = ca.nlpsol(f"{problem.name}_ms_{solver}", solver, cache["transcription"], copts)
+        solvers[key] = (fn, time.perf_counter() - t0)
+    return solvers[key]
+
+
+class MultipleShootingNLP:
+    """The transcribed NLP with an nlpsol for one solver and option set; solve() many times.
+
+    warm_start=True builds Ipopt with warm_start_init_point=yes (use it when passing costates_init).
+    """
+
+    def __init__(self, problem, solver: str = "ipopt", options: NLPOptions | None = None,
+                 warm_start: bool = False):
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        self.problem = problem
+        self.solver_name = solver
+        self.options = options or NLPOptions()
+        self.warm_start = bool(warm_start)
+        self.solver, self.build_time_s = _cached_nlpsol(problem, solver, self.options, self.warm_start)
+
+    def solve(self, X_init: np.ndarray | None, U_init: np.ndarray | None,
+              costates_init: np.ndarray | None = None, x0: np.ndarray | None = None) -> SolverResult:
+        p = self.problem
+        N, nx, nu = p.N, p.nx, p.nu
+        x0 = p.x0 if x0 is None else np.asarray(x0, dtype=float).reshape(nx)
+        U0 = np.zeros((N, nu)) if U_init is None else np.asarray(U_init, dtype=float).reshape(N, nu)
+        if X_init is None:
+            X0, _ = p.rollout(U0, x0)
+        else:
+            X0 = np.asarray(X_init, dtype=float).reshape(N + 1, nx)
+        args = {"x0": pack_primal(X0, U0), "p": x0, "lbg": 0.0, "ubg": 0.0}
+        if costates_init is not None:
+            args["lam_g0"] = lam_g_from_costates(costates_init, N, nx)
+        t0 = time.perf_counter()
+        sol = self.solver(**args)
+        wall = time.perf_counter() - t0
+        stats = self.solver.stats()
+        X, U = unpack_primal(np.array(sol["x"]).ravel(), N, nx, nu)
+        costates = costates_from_lam_g(np.array(sol["lam_g"]).ravel(), N, nx)
+        kkt = kkt_residuals(p, X, U, costates, x0=x0)
+
+        info: dict[str, Any] = {
+            "success": bool(stats.get("success", False)),
+            "unified_return_status": str(stats.get("unified_return_status", "")),
+            "build_time_s": self.build_time_s,
+            "objective": float(sol["f"]),
+            "kkt_primal": kkt["primal"],
+            "kkt_dual": kkt["dual"],
+            "warm_start_multipliers": costates_init is not None and self.solver_name == "ipopt",
+            "codegen": bool(self.options.codegen),
+            "model_functions": model_functions(p)[3],
+            "expand": bool(self.options.expand),
+            "n_eval": {k[len("n_call_"):]: int(v) for k, v in stats.items() if k.startswith("n_call_")},
+            "t_wall_eval_s": {k[len("t_wall_"):]: float(v) for k, v in stats.items()
+                              if k.startswith("t_wall_")},
+        }
+        if self.solver_name == "ipopt":
+            status = str(stats["return_status"])
+            log = stats.get("iterations") or {}
+            iteration_log = {k: [float(v) for v in vals] for k, vals in log.items()
+                             if isinstance(vals, (list, tuple))}
+            if iteration_log.get("inf_pr"):
+                # Ipopt's own final values: inf_pr unscaled constraint violation, inf_du scaled.
+                info["primal_infeasibility"] = iteration_log["inf_pr"][-1]
+                info["dual_infeasibility"] = iteration_log["inf_du"][-1]
+                info["infeasibility_source"] = "ipopt"
+            info["iteration_log"] = iteration_log
+        else:
+            flag = int(stats.get("return_status", -99))
+            info["fatrop_return_flag"] = flag
+            # fatrop's C interface reports an integer flag only; 0 is success.
+            status = "Solve_Succeeded" if flag == 0 else f"fatrop_return_flag_{flag}"
+            info["fatrop_structure"] = {k: stats.get(k) for k in ("N", "nx", "nu", "ng")}
+            info["fatrop_timing"] = dict(stats.get("fatrop", {}))
+        if "primal_infeasibility" not in info:
+            info["primal_infeasibility"] = kkt["primal"]
+            info["dual_infeasibility"] = kkt["dual"]
+            info["infeasibility_source"] = "kkt_residuals"
+        return SolverResult(
+            solver=self.solver_name, X=X, U=U, cost=p.trajectory_cost(X, U), status=status,
+            iterations=int(stats.get("iter_count", -1)), wall_time_s=wall, costates=costates,
+            cost_history=list(info.get("iteration_log", {}).get("obj", [])), info=info,
+        )
+
+
+def build_nlp(problem, solver: str = "ipopt", options: NLPOptions | None = None,
+              warm_start: bool = False) -> MultipleShootingNLP:
+    """The MultipleShootingNLP of `problem` for this solver and option set (nlpsol cached)."""
+    return MultipleShootingNLP(problem, solver, options, warm_start)
+
+
+def solve_nlp(problem, X_init: np.ndarray | None, U_init: np.ndarray | None, solver: str = "ipopt",
+              costates_init: np.ndarray | None = None, options: NLPOptions | None = None) -> SolverResult:
+    """Solve the multiple-shooting NLP of `problem` with Ipopt or fatrop.
+
+    X_init (N+1, nx) / U_init (N, nu): primal initial guess (X_init None: rollout of U_init;
+    U_init None: zeros).  costates_init (N+1, nx): equality multipliers in the SolverResult
+    convention; with Ipopt they are passed as lam_g0 with warm_start_init_point=yes.  fatrop
+    (casadi 3.8 interface) takes no initial multipliers, so for fatrop only the primal guess is used.
+    The built solver is cached per problem and option set; wall_time_s is the solve alone, the
+    build time is info["build_time_s"].
+    """
+    warm = costates_init is not None and solver == "ipopt"
+    nlp = build_nlp(problem, solver, options, warm_start=warm)
+    res = nlp.solve(X_init, U_init, costates_init)
+    return res
+
+
+# ------------------------------------------------------------------------------------------------
+def _kkt_function(problem) -> ca.Function:
+    """One CasADi function: residuals of the multiple-shooting KKT conditions, all stages at once.
+
+    Inputs X (nx, N+1), U (nu, N), Lam (nx, N+1), x0 (nx); outputs
+    primal (nx, N+1): column 0 is x_0 - x0, column k+1 is x_{k+1} - f(x_k, u_k);
+    dual_x (nx, N+1): dL/dx_k = l_x + f_x^T lam_{k+1} - lam_k, last column lf_x - lam_N;
+    dual_u (nu, N):   dL/du_k = l_u + f_u^T lam_{k+1}.
+    """
+    cache = _problem_cache(problem)
+    if "kkt" in cache:
+        return cache["kkt"]
+    f, l, lf, _ = model_functions(problem)
+    N, nx, nu = problem.N, problem.nx, problem.nu
+    Sym = ca.SX if f.is_a("SXFunction") and l.is_a("SXFunction") else ca.MX
+    x = Sym.sym("x", nx)
+    u = Sym.sym("u", nu)
+    lam_next = Sym.sym("lam_next", nx)
+    fx = f(x, u)
+    h = l(x, u) + ca.dot(lam_next, fx)
+    stage = ca.Function("kkt_stage", [x, u, lam_next], [fx, ca.gradient(h, x), ca.gradient(h, u)])
+    stage_map = stage.map("kkt_stages", "serial", N, [], [])
+    SymT = ca.SX if lf.is_a("SXFunction") else ca.MX
+    xf = SymT.sym("xN", nx)
+    term = ca.Function("kkt_terminal", [xf], [ca.gradient(lf(xf), xf)])
+
+    Xs = ca.MX.sym("X", nx, N + 1)
+    Us = ca.MX.sym("U", nu, N)
+    Ls = ca.MX.sym("Lam", nx, N + 1)
+    x0 = ca.MX.sym("x0", nx)
+    F, Hx, Hu = stage_map(Xs[:, :N], Us, Ls[:, 1:])
+    primal = ca.horzcat(Xs[:, 0] - x0, Xs[:, 1:] - F)
+    dual_x = ca.horzcat(Hx - Ls[:, :N], term(Xs[:, N]) - Ls[:, N])
+    fun = ca.Function("kkt_residuals", [Xs, Us, Ls, x0], [primal, dual_x, Hu],
+                      ["X", "U", "Lam", "x0"], ["primal", "dual_x", "dual_u"])
+    cache["kkt"] = fun
+    return fun
+
+
+def kkt_residuals(problem, X: np.ndarray, U: np.ndarray, costates: np.ndarray,
+                  x0: np.ndarray | None = None) -> dict:
+    """KKT residuals of the multiple-shooting NLP at (X, U) with multipliers `costates`.
+
+    Convention of SolverResult: L = J + sum_k lam_{k+1}^T (f(x_k,u_k) - x_{k+1}) + lam_0^T (x0 - x_0).
+    Returns (JSON-friendly) primal = max |constraint|, dual = max |grad_{x,u} L|, and per stage:
+    primal_per_stage[k] (k = 0: initial state, k >= 1: gap x_k - f(x_{k-1}, u_{k-1})),
+    dual_x_per_stage[k] (k = 0..N), dual_u_per_stage[k] (k = 0..N-1), and the worst stages.
+    """
+    N, nx, nu = problem.N, problem.nx, problem.nu
+    X = np.asarray(X, dtype=float).reshape(N + 1, nx)
+    U = np.asarray(U, dtype=float).reshape(N, nu)
+    Lam = np.asarray(costates, dtype=float).reshape(N + 1, nx)
+    x0 = problem.x0 if x0 is None else np.asarray(x0, dtype=float)
+    prim, dx, du = (np.abs(np.array(o)) for o in _kkt_function(problem)(X.T, U.T, Lam.T, x0))
+    p_stage = prim.max(axis=0)
+    dx_stage = dx.max(axis=0)
+    du_stage = du.max(axis=0) if nu > 0 else np.zeros(N)
+    d_stage = np.maximum(dx_stage, np.append(du_stage, 0.0))
+    return {
+        "primal": float(p_stage.max()),
+        "dual": float(d_stage.max()),
+        "dual_x": float(dx_stage.max()),
+        "dual_u": float(du_stage.max()) if N > 0 else 0.0,
+        "primal_per_stage": p_stage.tolist(),
+        "dual_x_per_stage": dx_stage.tolist(),
+        "dual_u_per_stage": du_stage.tolist(),
+        "worst_primal_stage": int(np.argmax(p_stage)),
+        "worst_dual_stage": int(np.argmax(d_stage)),
+    }
