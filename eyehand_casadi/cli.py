@@ -55,17 +55,20 @@ def solve_main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_USAGE
     print(f"wrote {run.out_dir}/summary.json, solution.npz, config.yaml")
-    return 0 if run.summary.get("status") in ("converged", "Solve_Succeeded", "initial_guess") else 1
+    return 0 if run.result.converged else 1
 
 
 def compare_main(argv=None) -> int:
     ap = _common_parser("eyehand-compare", "Solve with DDP and with Ipopt from the same start and compare the solutions.")
+    ap.add_argument("--solvers", nargs="+", choices=("ipopt", "fatrop"), default=["ipopt"],
+                    help="NLP solvers to compare with (default: ipopt)")
+    ap.add_argument("--no-cold", action="store_true", help="skip the cold NLP solves; only KKT check and polish")
     args = ap.parse_args(argv)
     try:
         cfg = _load(args)
         from .pipeline import run_compare
 
-        report = run_compare(cfg, args.config)
+        report = run_compare(cfg, args.config, solvers=tuple(args.solvers), cold=not args.no_cold)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_USAGE

@@ -103,6 +103,20 @@ SCHEMA: dict[str, Any] = {
         "regularization": Field("str", choices=("quu", "vxx")),
         "verbose": Field("int", lambda n: 0 <= n <= 2, "0, 1 or 2"),
     },
+    "nlp": {
+        "max_iter": Field("int", lambda n: n >= 1, "an integer >= 1"),
+        "tol": POS,
+        "codegen": Field("bool"),
+        "warm_start": Field("null_str"),
+        "verbose": Field("bool"),
+    },
+    "compare": {
+        "cost_rel": POS,
+        "controls": POS,
+        "states": POS,
+        "kkt_primal": POS,
+        "kkt_dual": POS,
+    },
     "search": {
         "enabled": Field("bool"),
         "include_plain": Field("bool"),

@@ -122,11 +122,11 @@ def write_run(out_dir: Path, cfg: dict, arrays: dict, summary: dict):
     write_json_atomic(out_dir / "summary.json", summary)
 
 
-def ddp_options(cfg: dict, verbose: int, echo=log):
+def ddp_options(cfg: dict, verbose: int, echo=log, method: str | None = None):
     from .solvers.ddp import DDPOptions
 
     sv = cfg["solver"]
-    return DDPOptions(method=sv["name"], regularization=sv["regularization"], max_iterations=sv["max_iterations"],
+    return DDPOptions(method=method or sv["name"], regularization=sv["regularization"], max_iterations=sv["max_iterations"],
                       tol_cost=sv["tol_cost"], tol_grad=sv["tol_grad"], verbose=verbose, print_fn=echo)
 
 
@@ -154,43 +154,87 @@ def print_timings(result: SolverResult, echo=log):
         echo("time: " + ", ".join(f"{k} {v:.3f} s" for k, v in t.items() if isinstance(v, float) and k != "per_iteration"))
 
 
+def nlp_options(cfg: dict):
+    from .solvers.nlp import NLPOptions
+
+    n = cfg["nlp"]
+    return NLPOptions(tol=n["tol"], max_iter=n["max_iter"], codegen=n["codegen"], verbose=n["verbose"])
+
+
+def load_warm_start(path: str, problem: EyeHandProblem) -> dict:
+    """States, controls and costates of a saved solution.npz, checked against the problem."""
+    try:
+        data = np.load(path)
+    except (OSError, ValueError) as e:
+        raise config_mod.ConfigError(f"nlp.warm_start: cannot read {path} as a solution.npz ({e})")
+    missing = [k for k in ("belief", "controls") if k not in data.files]
+    if missing:
+        raise config_mod.ConfigError(f"nlp.warm_start: {path} has no {', '.join(missing)} (not a solution.npz of eyehand-solve?)")
+    X, U = data["belief"], data["controls"]
+    want = (problem.N + 1, problem.ocp.nx)
+    if X.shape != want:
+        raise config_mod.ConfigError(
+            f"nlp.warm_start: {path} has belief trajectory {X.shape}, this config needs {want} (same N and belief)")
+    return {"X": X, "U": U, "costates": data["costates"] if "costates" in data.files else None}
+
+
+def local_solver(cfg: dict, problem: EyeHandProblem, name: str | None = None, verbose: int = 0, echo=log):
+    """A function U0 -> SolverResult for the named solver (default: the config's)."""
+    from .solvers.ddp import solve_ddp
+    from .solvers.nlp import solve_nlp
+
+    name = name or cfg["solver"]["name"]
+    if name in ("ddp", "ilqr"):
+        opts = ddp_options(cfg, verbose, echo, method=name)
+        return lambda U0: solve_ddp(problem.ocp, U0=U0, options=opts)
+    opts = nlp_options(cfg)
+    return lambda U0: solve_nlp(problem.ocp, None, U0, solver=name, options=opts)
+
+
 def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log) -> tuple[SolverResult, dict]:
     """Solve with the config's solver, through the gaze-schedule search when enabled.
 
     Returns the best result and the extra summary fields (`starts`, `best_start`, certificate).
+    An NLP solver with `nlp.warm_start` starts from that solution (multipliers included) instead.
     """
     from .guesses import plain_guess
     from .search import build_starts, run_search, starts_summary
-    from .solvers.ddp import solve_ddp
+    from .solvers.nlp import solve_nlp
 
     name = cfg["solver"]["name"]
     verbose = cfg["solver"]["verbose"]
-    if name not in ("ddp", "ilqr"):
-        raise NotImplementedError(f"solver {name}")
     sc = cfg["search"]
     extra = {}
-    if sc["enabled"]:
+    if name in ("ipopt", "fatrop") and cfg["nlp"]["warm_start"]:
+        ws = load_warm_start(cfg["nlp"]["warm_start"], problem)
+        echo(f"{name}: warm start from {cfg['nlp']['warm_start']}" + (" with its costates as multipliers" if ws["costates"] is not None else ""))
+        result = solve_nlp(problem.ocp, ws["X"], ws["U"], solver=name, costates_init=ws["costates"], options=nlp_options(cfg))
+        extra["warm_start"] = cfg["nlp"]["warm_start"]
+    elif sc["enabled"]:
         starts = build_starts(problem, sc)
         echo(f"search: {len(starts)} starts ({'plain + ' if sc['include_plain'] else ''}gaze orders x lead times x "
              f"target delays), solver {name}")
-        opts = ddp_options(cfg, 0, echo)
         t0 = time.perf_counter()
-        best, results = run_search(starts, lambda U0: solve_ddp(problem.ocp, U0=U0, options=opts), sc["workers"], echo)
+        best, results = run_search(starts, local_solver(cfg, problem, name, 0, echo), sc["workers"], echo)
         wall = time.perf_counter() - t0
         result = results[best]
         extra["starts"] = starts_summary(starts, results)
         extra["best_start"] = {"index": best, "name": starts[best].name}
         extra["search_time_s"] = wall
         echo(f"search: best start {best + 1} ({starts[best].name}), cost {result.cost:.6g}; {wall:.1f} s in all")
-        if verbose >= 1:
-            echo(f"iterations of the best start:")
+        if verbose >= 1 and name in ("ddp", "ilqr"):
+            echo("iterations of the best start:")
             print_iteration_table(result, echo)
     else:
         U0 = plain_guess(problem.scene, problem.N, problem.params.tau)
-        result = solve_ddp(problem.ocp, U0=U0, options=ddp_options(cfg, verbose, echo))
+        result = local_solver(cfg, problem, name, verbose, echo)(U0)
     if verbose >= 1:
         print_timings(result, echo)
-    extra["certificate_min_eig_quu"] = result.info.get("certificate_min_eig_quu")
+    if name in ("ddp", "ilqr"):
+        extra["certificate_min_eig_quu"] = result.info.get("certificate_min_eig_quu")
+    else:
+        extra["primal_infeasibility"] = result.info.get("primal_infeasibility")
+        extra["dual_infeasibility"] = result.info.get("dual_infeasibility")
     return result, extra
 
 
@@ -237,3 +281,69 @@ def run_solve(cfg: dict, config_path: str | None, echo=log) -> RunOutput:
     echo(f"status {result.status}, cost {result.cost:.6g}, {result.iterations} iterations, "
          f"{result.wall_time_s:.2f} s; fixation order: {' -> '.join(summary['fixation_order'] or [])}")
     return RunOutput(problem, result, summary, out_dir)
+
+
+def run_compare(cfg: dict, config_path: str | None, solvers=("ipopt",), cold: bool = True, echo=log) -> dict:
+    """DDP against NLP solvers on the same problem and from the same initial guess (the best DDP start).
+
+    1. DDP through the search (or from the plain guess); 2. each NLP solver cold from the same
+    guess (unless cold=False); 3. the NLP's KKT residuals at the DDP solution with the DDP costates
+    as multipliers; 4. each NLP solver warm started at the DDP solution with those multipliers (the
+    polish).  The verdict `agree` compares DDP with the polished solution of the first solver (and
+    requires every polished solver to agree); cold solves are reported beside it, and a different
+    local minimum is said plainly with both costs.
+    """
+    from .search import build_starts
+    from .solvers.compare import compare_solutions, format_comparison
+    from .solvers.nlp import solve_nlp
+
+    if cfg["output"]["dir"]:
+        out_dir = Path(cfg["output"]["dir"])
+    else:
+        out_dir = default_out_dir(config_path)
+        out_dir = out_dir.with_name(out_dir.name + "-compare")
+    cfg["output"]["dir"] = str(out_dir)
+    cfg["solver"]["name"] = "ddp"
+    echo(f"eyehand-compare: belief {cfg['belief']}, N = {cfg['horizon']['N']}, tau = {cfg['horizon']['tau']} s, "
+         f"DDP against {', '.join(solvers)}")
+    problem, info = build(cfg, echo)
+    ddp, extra = solve_plan(cfg, problem, echo)
+    if "best_start" in extra:
+        U0 = build_starts(problem, cfg["search"])[extra["best_start"]["index"]].U0
+        start_name = extra["best_start"]["name"]
+    else:
+        from .guesses import plain_guess
+
+        U0, start_name = plain_guess(problem.scene, problem.N, problem.params.tau), "plain"
+    opts = nlp_options(cfg)
+    tol = dict(cfg["compare"])
+    reports = {}
+    for solver in solvers:
+        entry = {}
+        if cold:
+            echo(f"{solver}: cold start from the same initial guess as DDP ({start_name}) ...")
+            res = solve_nlp(problem.ocp, None, U0, solver=solver, options=opts)
+            echo(f"{solver}: cold {res.status}, cost {res.cost:.9g}, {res.iterations} iterations, {res.wall_time_s:.1f} s")
+            rep = compare_solutions(problem.ocp, ddp, res, tol)
+            entry["cold_start"] = {k: rep.get(k) for k in ("nlp", "cost_rel_diff", "max_abs_du", "max_abs_dx", "agree", "note")}
+            echo(f"{solver}: cold start: {rep.get('note')}")
+        echo(f"{solver}: polish, warm started at the DDP solution with its costates as multipliers ...")
+        polish = solve_nlp(problem.ocp, ddp.X, ddp.U, solver=solver, costates_init=ddp.costates, options=opts)
+        rep = compare_solutions(problem.ocp, ddp, polish, tol)
+        entry.update(rep)
+        reports[solver] = entry
+        echo("")
+        echo(format_comparison(rep))
+        echo("")
+    first = reports[solvers[0]]
+    report = dict(first)
+    report["agree"] = all(r["agree"] for r in reports.values())
+    report["solvers"] = reports
+    report["initial_guess"] = start_name
+    report["config"] = {"belief": cfg["belief"], "N": cfg["horizon"]["N"], "tau": cfg["horizon"]["tau"]}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_yaml_atomic(out_dir / "config.yaml", cfg)
+    write_json_atomic(out_dir / "comparison.json", report)
+    echo(f"agree: {'true' if report['agree'] else 'false'}  (DDP against the polished {', '.join(solvers)})")
+    echo(f"wrote {out_dir}/comparison.json")
+    return report

@@ -66,6 +66,20 @@ solver:
   regularization: quu        # quu | vxx (Levenberg-Marquardt)
   verbose: 1                 # 0 silent, 1 iteration table, 2 more
 
+nlp:                         # the multiple-shooting NLP (--solver ipopt|fatrop, eyehand-compare)
+  max_iter: 1000             # cold Ipopt needs ~800 iterations in the saccadic basin (README, solver notes)
+  tol: 1.0e-9
+  codegen: false             # JIT-compile the NLP's functions to C (3-5 s compile, ~3x faster iterations)
+  warm_start: null           # a solution.npz to start from (its controls, states and costates as multipliers)
+  verbose: false             # print the solver's own iteration table
+
+compare:                     # eyehand-compare: tolerances of the verdict `agree`
+  cost_rel: 1.0e-6           # |J_ddp - J_nlp| / max(1, |J_ddp|)
+  controls: 1.0e-4           # max |u_ddp - u_nlp|
+  states: 1.0e-4             # max |x_ddp - x_nlp|
+  kkt_primal: 1.0e-6         # NLP constraint residual at the DDP solution
+  kkt_dual: 1.0e-4           # NLP Lagrangian gradient at the DDP solution with its costates as multipliers
+
 search:                      # outer search over gaze schedules (local solvers keep the saccade timing of their guess)
   enabled: true
   include_plain: true        # also solve from the still-gaze guess (the trap's basin), for comparison
