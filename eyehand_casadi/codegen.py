@@ -136,7 +136,7 @@ def compile_functions(
     functions: dict[str, ca.Function],
     name: str,
     compiler: str = "cc",
-    flags: str = "-O1",
+    flags: str = "-O2",
     cache_dir: str | Path | None = None,
     log=None,
 ) -> tuple[dict[str, ca.Function], BuildInfo]:

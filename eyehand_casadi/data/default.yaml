@@ -94,7 +94,7 @@ search:                      # outer search over gaze schedules (local solvers k
 codegen:
   enabled: true              # generate C for the derivatives, compile and load it back
   compiler: cc
-  flags: "-O1"               # measured in the README: -O1 compiles fastest for the same run time
+  flags: "-O2"               # measured (README, scripts/codegen_flags.py): -O2 evaluates 1.5x faster than -O1 for about the same compile time
   cache_dir: null            # null: $XDG_CACHE_HOME/eyehand-casadi or ~/.cache/eyehand-casadi
 
 output:
