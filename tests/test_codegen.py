@@ -90,7 +90,7 @@ def test_second_build_is_a_cache_hit_and_corruption_is_rebuilt(default_cfg, tmp_
     x, u = prob.ocp.x0, np.full(6, 0.01)
     assert np.allclose(np.array(compiled["f"](x, u)), np.array(funs["f"](x, u)), rtol=1e-14, atol=0)
     meta = json.loads(Path(first.library).with_suffix(".json").read_text())
-    assert meta["flags"] == "-O2"  # compile_functions default and len(meta["sha256"]) == 64
+    assert meta["flags"] == "-O2" and len(meta["sha256"]) == 64  # -O2: compile_functions default
     # no temporary files or build directories are left in the cache
     assert sorted(p.suffix for p in tmp_path.iterdir()) == [".json", ".so"]
 
