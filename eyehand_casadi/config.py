@@ -253,6 +253,16 @@ def _check_scene(cfg: dict):
                 f"scene.gates.{gate}: obstacles overlap (centres {gap:.3g} apart, need more than "
                 f"2 * scene.obstacle_size = {2 * r:.3g})"
             )
+        # Hands move up from their starts to the target; a gate outside that band cannot be passed.
+        hand = sc["hand1_start"] if gate == "left" else sc["hand2_start"]
+        y_gate = 0.5 * (y1 + y2)
+        lo, hi = sorted((hand[1], sc["target"][1]))
+        if not lo < y_gate < hi:
+            which = "hand1_start" if gate == "left" else "hand2_start"
+            raise ConfigError(
+                f"scene.gates.{gate}: unreachable, the gate (y = {y_gate:.3g}) must lie between scene.{which} "
+                f"(y = {hand[1]:.3g}) and scene.target (y = {sc['target'][1]:.3g})"
+            )
     if cfg["horizon"]["N"] * cfg["horizon"]["tau"] > 60:
         raise ConfigError("horizon: N * tau must be at most 60 s, got %.3g s" % (cfg["horizon"]["N"] * cfg["horizon"]["tau"]))
 
