@@ -130,6 +130,7 @@ SCHEMA: dict[str, Any] = {
         "enabled": Field("bool"),
         "compiler": Field("str", lambda s: bool(s.strip()), "a compiler command"),
         "flags": Field("str"),
+        "flags_full": Field("str"),
         "cache_dir": Field("null_str"),
     },
     "output": {

@@ -36,8 +36,12 @@ def build(cfg: dict, echo=log) -> tuple[EyeHandProblem, BuildInfo]:
     cg = cfg["codegen"]
     if cg["enabled"]:
         per_stage = {k: problem.ocp.functions[k] for k in COMPILED_FUNCTIONS}
+        flags = cg["flags_full"] if cfg["belief"] == "full" else cg["flags"]
+        if cfg["belief"] == "full":
+            echo(f"code generation: the full belief's derivatives are large; compiling with {flags} "
+                 "(minutes the first time, cached afterwards)")
         compiled, info = compile_functions(
-            per_stage, problem.ocp.name, compiler=cg["compiler"], flags=cg["flags"],
+            per_stage, problem.ocp.name, compiler=cg["compiler"], flags=flags,
             cache_dir=cg["cache_dir"], log=lambda m: print(m, file=sys.stderr, flush=True),
         )
         problem.ocp.use_functions(compiled)
