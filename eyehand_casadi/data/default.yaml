@@ -95,6 +95,7 @@ codegen:
   enabled: true              # generate C for the derivatives, compile and load it back
   compiler: cc
   flags: "-O2"               # measured (README, scripts/codegen_flags.py): -O2 evaluates 1.5x faster than -O1 for about the same compile time
+  flags_full: "-O0"          # for belief: full, whose generated file is 31 MB: 2.5 min to compile at -O0, over 15 min at -O1
   cache_dir: null            # null: $XDG_CACHE_HOME/eyehand-casadi or ~/.cache/eyehand-casadi
 
 output:
