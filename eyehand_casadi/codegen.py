@@ -28,6 +28,8 @@ from pathlib import Path
 
 import casadi as ca
 
+from .io import write_bytes_atomic
+
 
 @dataclass
 class BuildInfo:
@@ -83,20 +85,6 @@ def _sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _write_atomic(path: Path, data: bytes):
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _load(names, lib: Path) -> dict[str, ca.Function]:
     return {name: ca.external(name, str(lib)) for name in names}
 
@@ -129,7 +117,7 @@ def _build(functions: dict[str, ca.Function], name: str, compiler: str, flags: s
         # reader that finds a manifest always finds the library it describes.
         os.replace(out, lib)
         meta = dict(meta, sha256=_sha256_file(lib), c_bytes=c_file.stat().st_size)
-        _write_atomic(manifest, json.dumps(meta, indent=1).encode())
+        write_bytes_atomic(manifest, json.dumps(meta, indent=1).encode())
 
 
 def compile_functions(

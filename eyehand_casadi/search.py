@@ -103,7 +103,8 @@ def _run_start(i_U0):
 
 def run_search(starts: list[Start], solve: Callable[[np.ndarray], SolverResult], workers: int = 0,
                echo=print) -> tuple[int, list[SolverResult]]:
-    """Solve every start (in parallel on `workers` processes, 0 = all cores); index of the best."""
+    """Solve every start (in parallel on `workers` processes, 0 = all cores); index of the best:
+    the cheapest converged start, or the cheapest of all when none converged."""
     global _WORKER_SOLVE
     n = len(starts)
     workers = min(n, workers or os.cpu_count() or 1)
@@ -126,7 +127,9 @@ def run_search(starts: list[Start], solve: Callable[[np.ndarray], SolverResult],
                 results[i] = res
                 report(i, res)
     _WORKER_SOLVE = None
-    best = min(range(n), key=lambda i: (not np.isfinite(results[i].cost), results[i].cost))
+    # A converged start beats an unconverged one whatever their costs: only a converged plan is a
+    # (certified) local optimum; among equals, the lowest cost wins.
+    best = min(range(n), key=lambda i: (not np.isfinite(results[i].cost), not results[i].converged, results[i].cost))
     return best, results
 
 

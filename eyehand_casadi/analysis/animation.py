@@ -17,7 +17,9 @@ from matplotlib.patches import Circle, Ellipse, Rectangle
 from eyehand_casadi.model import layout
 
 from .metrics import DEFAULT_FOVEA_RADIUS, as_arrays
-from .plots import ELEMENT_COLOURS, HAND_COLOURS, obstacle_size_of, atomic_write, new_figure
+from eyehand_casadi.io import atomic_write
+
+from .plots import ELEMENT_COLOURS, HAND_COLOURS, new_figure, obstacle_size_of
 
 DEFAULT_MAX_FRAMES = 100
 # 20 frames/s: 100 frames of a 3 s trial play in 5 s, slow enough to follow the saccades.

@@ -14,7 +14,6 @@ None computes it.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +22,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from eyehand_casadi.io import atomic_write
 from eyehand_casadi.model import layout
 
 from .metrics import OBSTACLE_NAMES, analyse, as_arrays
@@ -38,14 +38,6 @@ FIXATION_CMAP = "viridis"  # dark blue (first fixation) to yellow (last), as in 
 DEFAULT_OBSTACLE_SIZE = 0.03  # side of the drawn obstacle squares, scene widths
 
 
-def _file_mode() -> int:
-    """Mode of a newly created file under the current umask (mkstemp makes files 0600)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
-_FILE_MODE = _file_mode()
 
 
 def new_figure(figsize=(6.0, 6.0)) -> Figure:
@@ -69,23 +61,6 @@ def output_paths(path, formats) -> list[Path]:
     if not formats:
         raise ValueError("formats is empty")
     return [base.parent / f"{base.name}.{str(f).lower().lstrip('.')}" for f in formats]
-
-
-def atomic_write(final: Path, write) -> Path:
-    """Call write(tmp_path) for a temporary file next to `final`, then move it onto `final`."""
-    final = Path(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=final.suffix, dir=final.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, _FILE_MODE)
-        os.replace(tmp, final)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return final
 
 
 def save_figure(fig: Figure, path, formats=None, dpi: int = 120) -> list[str]:
