@@ -98,9 +98,11 @@ SCHEMA: dict[str, Any] = {
     "solver": {
         "name": Field("str", choices=("ddp", "ilqr", "ipopt", "fatrop")),
         "max_iterations": Field("int", lambda n: n >= 1, "an integer >= 1"),
+        "tol_expected": NONNEG,
         "tol_cost": NONNEG,
         "tol_grad": NONNEG,
         "regularization": Field("str", choices=("quu", "vxx")),
+        "backend": Field("str", choices=("compiled", "numpy")),
         "verbose": Field("int", lambda n: 0 <= n <= 2, "0, 1 or 2"),
     },
     "nlp": {
@@ -130,6 +132,7 @@ SCHEMA: dict[str, Any] = {
         "enabled": Field("bool"),
         "compiler": Field("str", lambda s: bool(s.strip()), "a compiler command"),
         "flags": Field("str"),
+        "compile_full": Field("bool"),
         "flags_full": Field("str"),
         "cache_dir": Field("null_str"),
     },

@@ -74,46 +74,109 @@ class OptimalControlProblem:
         self.functions.update(batched_functions(self.functions, self.N))
 
     # --- numpy evaluation -------------------------------------------------------------
+    # Every method below evaluates one CasADi function through Function.buffer(): inputs and
+    # outputs are numpy arrays handed to CasADi by pointer (no DM conversion, which costs ~10x
+    # the evaluation itself at nx = 24, N = 150).  Outputs are fresh arrays on every call.
+    def _call(self, name: str, *args: np.ndarray) -> list[np.ndarray]:
+        """problem.functions[name] at `args` (arrays in CasADi's column-major layout, i.e. the
+        stage-first C-order arrays of the batched functions), outputs as flat arrays."""
+        fun = self.functions[name]
+        cache = self.__dict__.setdefault("_evaluators", {})
+        ev = cache.get(name)
+        if ev is None or ev.fun is not fun:
+            ev = _BufferedCall(fun)
+            cache[name] = ev
+        return ev(*args)
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state.pop("_evaluators", None)  # CasADi buffers do not pickle; rebuilt on demand
+        return state
+
     def rollout(self, U: np.ndarray, x0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """States X (N+1, nx) from controls U (N, nu), and the total cost.
 
         One call of the generated `rollout` function (a mapaccum over the stages).
         """
         U = np.asarray(U, dtype=float).reshape(self.N, self.nu)
-        x0 = self.x0 if x0 is None else np.asarray(x0, dtype=float)
-        Xn, L, lf = self.functions["rollout"](x0, U.T)
-        X = np.vstack([x0[None, :], np.array(Xn).T])
-        return X, float(np.sum(np.array(L)) + float(lf))
+        x0 = self.x0 if x0 is None else np.asarray(x0, dtype=float).reshape(self.nx)
+        Xn, L, lf = self._call("rollout", x0, U)
+        X = np.vstack([x0[None, :], Xn.reshape(self.N, self.nx)])
+        return X, float(np.sum(L) + float(lf[0]))
 
     def trajectory_cost(self, X: np.ndarray, U: np.ndarray) -> float:
         """Cost of a (possibly infeasible) state-control trajectory: sum l(x_k, u_k) + lf(x_N)."""
-        X = np.asarray(X, dtype=float)
-        U = np.asarray(U, dtype=float)
-        L = np.array(self.functions["l_map"](X[:-1].T, U.T)).ravel()
-        return float(L.sum() + float(self.functions["lf"](X[-1])))
+        X = np.asarray(X, dtype=float).reshape(self.N + 1, self.nx)
+        U = np.asarray(U, dtype=float).reshape(self.N, self.nu)
+        (L,) = self._call("l_map", X[:-1], U)
+        (lf,) = self._call("lf", X[-1])
+        return float(L.sum() + float(lf[0]))
 
     def stage_derivatives(self, X: np.ndarray, U: np.ndarray) -> dict[str, np.ndarray]:
         """f, l and first and second derivatives at all N stages, batched (stage index first)."""
         X = np.asarray(X, dtype=float)
-        U = np.asarray(U, dtype=float)
-        out = self.functions["stage_derivatives_map"](X[: self.N].T, U.T)
+        U = np.asarray(U, dtype=float).reshape(self.N, self.nu)
+        out = self._call("stage_derivatives_map", X[: self.N].reshape(self.N, self.nx), U)
         return _unbatch(dict(zip(STAGE_OUTPUTS, out)), self.N, self.nx, self.nu)
 
     def lagrangian_hessians(self, X: np.ndarray, U: np.ndarray, Lam: np.ndarray) -> dict[str, np.ndarray]:
         """Hessian blocks of lam_k^T f(x_k, u_k) + l(x_k, u_k) at all stages; Lam: (N, nx)."""
-        out = self.functions["lagrangian_hessian_map"](
-            np.asarray(X, float)[: self.N].T, np.asarray(U, float).T, np.asarray(Lam, float).T
-        )
+        X = np.asarray(X, dtype=float)
+        out = self._call("lagrangian_hessian_map", X[: self.N].reshape(self.N, self.nx),
+                         np.asarray(U, float).reshape(self.N, self.nu),
+                         np.asarray(Lam, float).reshape(self.N, self.nx))
         return _unbatch(dict(zip(LAGRANGIAN_OUTPUTS, out)), self.N, self.nx, self.nu)
 
     def terminal_derivatives(self, xN: np.ndarray) -> dict[str, np.ndarray]:
-        out = self.functions["terminal_derivatives"](np.asarray(xN, float))
-        lf, lf_x, lf_xx = (np.array(o) for o in out)
-        return {"lf": float(lf.item()), "lf_x": lf_x.ravel(), "lf_xx": lf_xx}
+        lf, lf_x, lf_xx = self._call("terminal_derivatives", np.asarray(xN, float).reshape(self.nx))
+        return {"lf": float(lf[0]), "lf_x": lf_x.copy(), "lf_xx": lf_xx.reshape(self.nx, self.nx).T.copy()}
+
+
+class _BufferedCall:
+    """One CasADi Function evaluated through its zero-copy Function.buffer(); falls back to an
+    ordinary call when the Function offers no buffer.  Inputs are copied into preallocated
+    arrays (so any layout and dtype is accepted); every call returns fresh output arrays, flat,
+    in CasADi's column-major order."""
+
+    def __init__(self, fun: ca.Function):
+        self.fun = fun
+        self._in = [np.zeros(fun.nnz_in(j)) for j in range(fun.n_in())]
+        self._dense_in = all(fun.sparsity_in(j).is_dense() for j in range(fun.n_in()))
+        self._dense_out = all(fun.sparsity_out(j).is_dense() for j in range(fun.n_out()))
+        self._buf = self._eval = None
+        if self._dense_in and self._dense_out:
+            try:
+                buf, ev = fun.buffer()
+                for j, a in enumerate(self._in):
+                    buf.set_arg(j, memoryview(a))
+                self._buf, self._eval = buf, ev
+            except Exception:  # pragma: no cover - a Function without buffer support
+                self._buf = self._eval = None
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        fun = self.fun
+        if self._eval is None:
+            dm = []
+            for j, a in enumerate(args):
+                sp = fun.sparsity_in(j)
+                dm.append(ca.DM(np.asarray(a, float).reshape(-1).reshape(sp.size2(), sp.size1()).T))
+            res = fun(*dm)
+            res = res if isinstance(res, (list, tuple)) else [res]
+            return [np.array(ca.densify(r)).T.reshape(-1).copy() for r in res]
+        for a, src in zip(self._in, args):
+            a[:] = np.asarray(src, dtype=float).reshape(-1)
+        outs = [np.empty(fun.nnz_out(j)) for j in range(fun.n_out())]
+        for j, o in enumerate(outs):
+            self._buf.set_res(j, memoryview(o))
+        self._eval()
+        if self._buf.ret() != 0:
+            raise RuntimeError(f"evaluation of {fun.name()} failed")
+        return outs
 
 
 def _unbatch(raw: dict, N: int, nx: int, nu: int) -> dict[str, np.ndarray]:
-    """Turn CasADi's horizontally concatenated mapped outputs into stage-first numpy arrays."""
+    """Turn CasADi's horizontally concatenated mapped outputs (flat, column-major: per stage, the
+    columns of its block one after the other) into stage-first numpy arrays (C-contiguous)."""
     shapes = {
         "f": (nx,), "l": (), "f_x": (nx, nx), "f_u": (nx, nu), "l_x": (nx,), "l_u": (nu,),
         "l_xx": (nx, nx), "l_uu": (nu, nu), "l_ux": (nu, nx),
@@ -121,14 +184,14 @@ def _unbatch(raw: dict, N: int, nx: int, nu: int) -> dict[str, np.ndarray]:
     }
     res = {}
     for key, val in raw.items():
-        a = np.array(val)  # (rows, N * cols)
+        a = np.asarray(val).reshape(-1)
         shp = shapes[key]
         if len(shp) == 0:
             res[key] = a.reshape(N)
         elif len(shp) == 1:
-            res[key] = a.reshape(shp[0], N).T.copy()
+            res[key] = a.reshape(N, shp[0])
         else:
-            res[key] = a.reshape(shp[0], N, shp[1]).transpose(1, 0, 2).copy()
+            res[key] = np.ascontiguousarray(a.reshape(N, shp[1], shp[0]).transpose(0, 2, 1))
     return res
 
 

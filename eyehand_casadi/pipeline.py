@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from . import config as config_mod
-from .codegen import BuildInfo, compile_functions
+from .codegen import BuildInfo, compile_functions, default_cache_dir
 from .io import write_json_atomic, write_npz_atomic, write_yaml_atomic
 from .model import layout
 from .ocp import COMPILED_FUNCTIONS
@@ -34,10 +34,11 @@ def build(cfg: dict, echo=log) -> tuple[EyeHandProblem, BuildInfo]:
     problem = build_problem(params, scene, cfg["horizon"]["N"], cfg["belief"])
     model_time = time.perf_counter() - t0
     cg = cfg["codegen"]
-    if cg["enabled"]:
+    full = cfg["belief"] == "full"
+    if cg["enabled"] and not (full and not cg["compile_full"]):
         per_stage = {k: problem.ocp.functions[k] for k in COMPILED_FUNCTIONS}
-        flags = cg["flags_full"] if cfg["belief"] == "full" else cg["flags"]
-        if cfg["belief"] == "full":
+        flags = cg["flags_full"] if full else cg["flags"]
+        if full:
             echo(f"code generation: the full belief's derivatives are large; compiling with {flags} "
                  "(minutes the first time, cached afterwards)")
         compiled, info = compile_functions(
@@ -46,14 +47,41 @@ def build(cfg: dict, echo=log) -> tuple[EyeHandProblem, BuildInfo]:
         )
         problem.ocp.use_functions(compiled)
     else:
-        info = BuildInfo(False, False, 0.0, 0.0, None, None, cg["compiler"], cg["flags"], "code generation disabled")
+        why = "code generation disabled" if not cg["enabled"] else \
+            "belief full: CasADi's virtual machine (codegen.compile_full is false)"
+        info = BuildInfo(False, False, 0.0, 0.0, None, None, cg["compiler"], cg["flags"], why)
     info.model_time_s = model_time
     if info.compiled:
         how = "cached library" if info.cached else f"fresh build, {info.build_time_s:.1f} s"
         echo(f"code generation: {how} ({Path(info.library).name}, flags {info.flags})")
     else:
         echo(f"code generation: off ({info.message})")
+    if ddp_backend(cfg) == "compiled":
+        prepare_compiled_iteration(cfg, problem, echo)
     return problem, info
+
+
+def ddp_backend(cfg: dict) -> str:
+    """The DDP backend a config asks for: the compiled iteration needs code generation."""
+    sv = cfg["solver"]
+    return sv["backend"] if cfg["codegen"]["enabled"] and sv["name"] in ("ddp", "ilqr") else "numpy"
+
+
+def prepare_compiled_iteration(cfg: dict, problem: EyeHandProblem, echo=log):
+    """Build (or load) the compiled DDP iteration once, before the search forks its workers, so that
+    every start uses it and it lands in the config's cache directory."""
+    from .solvers.ddp_compiled import compiled_iteration
+
+    cg, sv = cfg["codegen"], cfg["solver"]
+    it = compiled_iteration(problem.ocp, sv["name"], sv["regularization"], compiler=cg["compiler"],
+                            flags=cg["flags"], cache_dir=cg["cache_dir"] or str(default_cache_dir()),
+                            log=lambda m: print(m, file=sys.stderr, flush=True))
+    if it is None:
+        echo("compiled DDP iteration: not available for this problem; the numpy reference runs")
+        return
+    bi = getattr(it, "build_info", {}) or {}
+    how = "cached" if bi.get("cached") else f"built in {bi.get('build_time_s', 0.0):.1f} s"
+    echo(f"compiled DDP iteration ({sv['name']}, {sv['regularization']}): {how}")
 
 
 def default_out_dir(config_path: str | None) -> Path:
@@ -130,8 +158,8 @@ def ddp_options(cfg: dict, verbose: int, echo=log, method: str | None = None):
     from .solvers.ddp import DDPOptions
 
     sv = cfg["solver"]
-    return DDPOptions(method=method or sv["name"], regularization=sv["regularization"], max_iterations=sv["max_iterations"],
-                      tol_cost=sv["tol_cost"], tol_grad=sv["tol_grad"], verbose=verbose, print_fn=echo)
+    return DDPOptions(method=method or sv["name"], backend=ddp_backend(cfg), regularization=sv["regularization"], max_iterations=sv["max_iterations"],
+                      tol=sv["tol_expected"], tol_cost=sv["tol_cost"], tol_grad=sv["tol_grad"], verbose=verbose, print_fn=echo)
 
 
 def print_iteration_table(result: SolverResult, echo=log):

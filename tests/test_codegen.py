@@ -132,5 +132,9 @@ def test_pipeline_reports_cached_build(default_cfg, tmp_path):
     cfg["horizon"]["N"] = 30  # the compiled per-stage library does not depend on N
     _, info2 = build(cfg, lines.append)
     assert not info1.cached and info2.cached
-    assert "fresh build" in lines[0] and "cached library" in lines[1]
+    codegen_lines = [m for m in lines if m.startswith("code generation:")]
+    assert "fresh build" in codegen_lines[0] and "cached library" in codegen_lines[1]
+    # the compiled DDP iteration is cached too, whatever N
+    iteration_lines = [m for m in lines if m.startswith("compiled DDP iteration")]
+    assert "built in" in iteration_lines[0] and iteration_lines[1].endswith("cached")
     assert os.path.exists(info2.library)

@@ -29,7 +29,7 @@ def _cli(*args, cwd=None):
         ("horizon.N=1", "horizon.N: expected an integer >= 2"),
         ("horizon.tau=0", "horizon.tau: expected a number > 0"),
         ("scene.target=[0.5, 1.4]", "scene.target: expected a point [x, y] inside the unit-square scene"),
-        ("scene.gates.left=[[0.30, 0.6], [0.32, 0.6]]", "scene.gates.left: obstacles overlap"),
+        ("scene.gates.left=[[0.30, 0.6], [0.301, 0.6]]", "scene.gates.left: obstacles overlap"),
         ("scene.gates.right=[[0.65, 0.95], [0.75, 0.95]]", "scene.gates.right: unreachable"),
         ("belief=ful", "belief: expected one of isotropic, diagonal, full, got 'ful' (did you mean 'full'?)"),
     ],

@@ -89,7 +89,7 @@ def test_representations_agree_along_a_rollout(default_cfg):
         assert np.max(np.abs(v - v_iso)) <= 1e-12 * np.max(v_iso)
         assert abs(c - c_iso) <= 1e-12 * abs(c_iso)
     # the variances really change along the rollout (the test is not comparing constants)
-    assert np.ptp(v_iso[:, 0]) > 1e-6 and np.ptp(v_iso[:, 6]) > 1e-6
+    assert np.ptp(v_iso[:, 0]) > 0.1 * v_iso[0, 0] and np.ptp(v_iso[:, 6]) > 0.1 * v_iso[0, 6]
     # a diagonal prior stays exactly diagonal in the full form
     Xfull = out["full"][3]
     for row in Xfull[:: N // 4]:

@@ -127,7 +127,8 @@ def plot_plane(solution, metrics=None, path="plane", formats=None) -> tuple[list
     n_markers = 0
     if fix:
         colours = _fixation_colours(len(fix))
-        sc = ax.scatter([f["x"] for f in fix], [f["y"] for f in fix], c=colours, s=90,
+        # half-transparent, so that a gate's obstacles stay visible under a fixation between them
+        sc = ax.scatter([f["x"] for f in fix], [f["y"] for f in fix], c=colours, s=60, alpha=0.8,
                         edgecolors="black", linewidths=0.8, zorder=5, label="fixations")
         n_markers = len(sc.get_offsets())
         for i, f in enumerate(fix):
@@ -140,7 +141,8 @@ def plot_plane(solution, metrics=None, path="plane", formats=None) -> tuple[list
     ax.set_ylabel("y (scene widths)")
     order = " > ".join(m.get("fixation_order", []))
     ax.set_title(f"hands, gaze and fixations\n{order}", fontsize=9)
-    ax.legend(loc="lower center", fontsize=7, ncol=3, framealpha=0.8)
+    # upper left: the hands start at the bottom (a legend there hid their start points)
+    ax.legend(loc="upper left", fontsize=7, ncol=1, framealpha=0.8)
     paths = save_figure(fig, path, formats)
     return paths, {"n_fixation_markers": n_markers, "n_obstacles": n_obst, "n_hand_paths": n_paths}
 

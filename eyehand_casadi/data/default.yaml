@@ -14,56 +14,78 @@ model:
   # Latency k, time since the last saccade.  paper: eq. 5, k' = tau + k / (1 + alpha_k |a_e|)
   # gaussian: k' = tau + k exp(-|a_e|^2 / (latency_speed tau)^2), same regimes, bounded curvature
   latency_model: gaussian    # paper's form keeps DDP regularised at lambda ~1e4 in the saccadic basin and unconverged after 300 iterations (README)
-  latency_speed: 1.0         # gaussian: eye speed (scene widths/s, ~45 deg/s) that resets k; the saccade threshold of the analysis
+  latency_speed: 0.3         # gaussian: eye speed (scene widths/s) that resets k. Tuned (was 1.0, ~45 deg/s): at 1.0 the eye glided to a
+                             # near gate at 0.5 sw/s (k kept, vision kept) instead of a saccade; 0.3 (~13 deg/s) makes every relocation a
+                             # saccade. Cost: following a hand (~0.3 sw/s) now blinds, so no smooth pursuit (README, regimes)
   alpha_k: 1000.0            # paper's value
   norm_eps: 1.0e-5           # smoothing of |a_e| = sqrt(a.a + eps^2); small so vision settles at a fixation (MODEL.md)
   latency_norm: shifted      # paper: sqrt(a.a+eps^2) | shifted: minus eps, exactly 0 at rest so k grows by tau per still step
   # Process noise, std per sqrt(second): one step adds variance sigma^2 * tau
-  sigma_h: 0.02              # hands; not given by the paper. Chosen so a hand drifts ~0.035 in 3 s unobserved, about a gate half-width
-  sigma_c: 0.01              # target and obstacles; not given. Smaller than sigma_h: the scene is static, noise only models memory decay
+  sigma_h: 0.001             # hands; not given. Tuned (was 0.02): with 0.02 the gaze waits on each gate until its hand has passed (lead
+                             # ~0.02 s) and the hands rush through the gates (1.4x their mean speed); with 0.001 the hands stay known well
+                             # enough that the eye need not watch them (paper sec. 4.2: sigma_h > 0 -> the eye follows the hands)
+  sigma_c: 0.001             # target and obstacles; not given. Tuned (was 0.01) as the paper says (sec. 5): with 0.005-0.01 the gaze stays on a
+                             # gate until its hand passes (lead ~0.03 s); with 0.001 a seen obstacle stays known and the gaze leaves ~0.2 s early
   # Eq. 6: foveation g = sigma_o (0.5 + d~ / (2 sqrt(d~^2+1))), d~ = (d - eta) / l_d
-  sigma_o: 0.004             # peripheral observation noise density (variance x s); not given. Peripheral vision alone leaves obstacle std ~0.02
+  sigma_o: 5.0e-4            # peripheral observation noise density (variance x s); not given. Tuned (was 0.004) with the gate width: a ~1 s
+                             # fixation between two obstacles 0.04 apart (g ~ 0.03 sigma_o for each) brings them to std ~0.004, while
+                             # peripheral vision alone leaves std ~0.015, too vague to pass between them (the still eye's plan costs ~4x)
   eta: 0.035                 # paper: fovea radius, 7% of the scene width
   l_d: 0.005                 # paper
   distance_eps: 1.0e-4       # smoothing of the gaze-element distance
   # Eq. 7: post-saccadic delay kd = amplitude (0.5 + t~ / (2 sqrt(t~^2+1))), t~ = (mu - k) / l_k
-  delay_amplitude: 0.004     # paper's 1000 blinds the eye for the whole trial (MODEL.md); on the scale of sigma_o instead
+  delay_amplitude: 5.0e-4    # paper's 1000 blinds the eye for the whole trial (MODEL.md); kept equal to sigma_o (was 0.004 = the old sigma_o):
+                             # for mu = 150 ms after a saccade vision is no better than peripheral
   mu: 0.150                  # paper (s)
   l_k: 0.030                 # paper (s)
   # Eq. 8: proprioception caps the hands' observation noise
-  sigma_p: 0.0005            # proprioceptive noise density; not given. Hands are known ~5x better than peripheral vision gives
+  sigma_p: 1.0e-5            # proprioceptive noise density; not given. Tuned (was 5e-4) with sigma_h: hands known to std ~0.002 without
+                             # looking, so passing a gate needs the obstacles seen, not the hand (paper sec. 4.2: small sigma_p -> no pursuit)
   proprioceptive_cap: fusion # fusion: 1/(1/sigma_p + 1/vision), the smooth Bayes-optimal cap | none: vision only
 
 cost:
   action_weight: 1.0         # scale of a^T M a (eq. 9); the cost is the integral of velocity^T M velocity
   eye_action_weight: 0.01    # paper: M assigns 0.01 to the eye's displacement
   obstacle_weight: 0.05      # w_obs on the expected collision density integrated over time; not given
-  obstacle_variance: 4.0e-4  # obstacle size as a variance (std 0.02) added to the density so it stays bounded
+  obstacle_variance: 8.0e-6  # obstacle size as a variance added to the density so it stays bounded. Tuned (was 4e-4, std 0.02) with the gate:
+                             # std 0.003, so a hand midway between two seen obstacles 0.04 apart is ~4 std of the hand-obstacle difference
+                             # from each (cheap to pass), with unseen ones (std ~0.015) ~1: seeing a gate is what makes it passable
   obstacle_substeps: 2       # obstacle cost evaluated at this many points per step (guards against tunnelling)
-  target_weight: 100.0       # w_T on E|hand - target|^2 at the end; large enough that the residual is ~0 (section 4.1)
+  target_weight: 1500.0      # w_T on E|hand - target|^2 at the end. Tuned (was 100; the residual is ~0 from ~10 on, sec. 4.1): the weight
+                             # also prices the target's variance, i.e. how early the gaze must reach the target; at 100 it stayed on the
+                             # second gate until its hand passed (lead 0.03 s), at 500-1500 it leaves 0.15-0.3 s before, as in the paper
 
 scene:
-  hand1_start: [0.35, 0.05]  # left hand, bottom
-  hand2_start: [0.65, 0.05]  # right hand, bottom
+  hand1_start: [0.25, 0.05]  # left hand, bottom. Was [0.35, 0.05]: moved out so that each gate lies on its hand's straight path
+  hand2_start: [0.75, 0.05]  # right hand, bottom. Was [0.65, 0.05]
   gaze_start: [0.5, 0.5]     # subjects fixate the screen centre before a trial (section 5)
   target: [0.5, 0.9]         # top centre
   gates:                     # each gate: its two obstacles, side by side; the hand passes between them
-    left: [[0.25, 0.6], [0.35, 0.6]]   # reached second (higher up)
-    right: [[0.65, 0.4], [0.75, 0.4]]  # reached first, as in figure 1
-  obstacle_size: 0.02        # obstacle half-width, for drawing and the overlap check
+    left: [[0.42, 0.7], [0.46, 0.7]]   # reached second (higher up). Was [[0.25, 0.6], [0.35, 0.6]]
+    right: [[0.63, 0.4], [0.67, 0.4]]  # reached first, as in figure 1. Was [[0.65, 0.4], [0.75, 0.4]]
+    # Gates tuned: 0.04 apart (was 0.1) so one fixation between the obstacles sees both (each 0.02 from the gaze, inside
+    # the fovea eta = 0.035; 0.1 apart the gaze fixated each obstacle in turn), midpoints on the straight lines from
+    # the hands to the target (nothing in the cost makes a hand pass between its obstacles: an off-path gate is passed
+    # outside), the right gate at y 0.4 (hand there at ~1.2 s, time to look first) and the left at 0.7 (~2.3 s, so the
+    # gaze can leave it for the target before the hand arrives)
+  obstacle_size: 0.008       # obstacle half-width, for drawing and the overlap check (was 0.02; the gap is 0.04)
   k0: 1.0                    # time since the last saccade at the start (s): settled, well past mu
 
 prior:                       # initial belief variances (per coordinate)
-  hand_variance: 1.0e-5      # hands known well (proprioception)
+  hand_variance: 1.0e-6      # hands known well (proprioception): std 0.001 (was 1e-5), near the steady state sqrt(sigma_h^2 sigma_p) = 3e-6
   target_variance: 1.0e-3    # std 0.03: peripheral vision
   obstacle_variance: 1.0e-3  # std 0.03
 
 solver:
   name: ddp                  # ddp | ilqr | ipopt | fatrop
   max_iterations: 300
+  tol_expected: 1.0e-16      # expected decrease of a full step (cost units). At 1e-13 DDP stopped one Newton step short of the
+                             # optimum (NLP KKT dual residual 4.6e-5 at tau 0.04); at 1e-16 it takes that step (7.6e-10)
   tol_cost: 1.0e-10          # relative cost change
-  tol_grad: 1.0e-6           # normalised feed-forward size
+  tol_grad: 1.0e-10          # normalised feed-forward size. 1e-6 stopped DDP with a KKT dual residual of 1e-2 (the terminal
+                             # weight makes Q_uu ~1e3 near the end, so a tiny feed-forward still means a sizeable gradient)
   regularization: quu        # quu | vxx (Levenberg-Marquardt)
+  backend: compiled          # compiled: the whole DDP iteration in generated C (README, Benchmarks) | numpy: the readable reference
   verbose: 1                 # 0 silent, 1 iteration table, 2 more
 
 nlp:                         # the multiple-shooting NLP (--solver ipopt|fatrop, eyehand-compare)
@@ -86,8 +108,10 @@ search:                      # outer search over gaze schedules (local solvers k
   orders:                    # gaze orders tried; tokens: first_gate, second_gate, left_gate, right_gate, target
     - [first_gate, second_gate, target]
     - [second_gate, first_gate, target]
-  lead_times_s: [0.6, 0.3]   # gaze enters a gate this long before its hand reaches it (on the guess)
-  target_delays_s: [0.1]     # gaze jumps to the target this long after the last gate's hand passed
+  lead_times_s: [1.3, 1.0, 0.7]  # gaze enters a gate this long before its hand reaches it (on the guess). Was [0.6, 0.3]: the best plans
+                             # go to the first gate at once and jump to the second ~0.2 s before the first hand passes, ~1.3 s before its own
+  target_delays_s: [-0.3, -0.15, 0.0]  # gaze jumps to the target this long after the last gate's hand passed. Was [0.1]; DDP moves a
+                             # jump by < 0.1 s, so the search offers jumps 0-0.3 s before the hand (the cost differs by < 1% among them)
   min_dwell_s: 0.2           # at least this long between two jumps of a guess
   workers: 0                 # processes; 0: all cores
 
@@ -95,7 +119,9 @@ codegen:
   enabled: true              # generate C for the derivatives, compile and load it back
   compiler: cc
   flags: "-O2"               # measured (README, scripts/codegen_flags.py): -O2 evaluates 1.5x faster than -O1 for about the same compile time
-  flags_full: "-O0"          # for belief: full, whose generated file is 31 MB: 2.5 min to compile at -O0, over 15 min at -O1
+  compile_full: false        # belief full: its generated file is 31 MB, 2.3-3 min to compile at -O0 (over 15 min at -O1), and the
+                             # -O0 library evaluates slower than CasADi's virtual machine (51 against 21 ms a stage): not compiled
+  flags_full: "-O0"          # flags for the full belief when compile_full is true
   cache_dir: null            # null: $XDG_CACHE_HOME/eyehand-casadi or ~/.cache/eyehand-casadi
 
 output:

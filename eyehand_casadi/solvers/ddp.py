@@ -40,6 +40,15 @@ in the value update
 
 with  Quu_r = Quu + mu I, Qux_r = Qux  (regularization="quu") or
       Quu_r = Quu + mu f_u^T f_u, Qux_r = Qux + mu f_u^T f_x  (regularization="vxx", i.e. V'xx + mu I).
+
+Backends.  Everything above is the readable reference (``backend="numpy"``): numpy per stage, the
+derivatives from the batched functions of the problem.  ``backend="compiled"`` (the default) runs
+the same iteration -- the same lambda schedule, line search, tests and result -- with the
+linearisation, the backward sweep and the rollouts in generated C (`ddp_compiled`), ~10x faster
+per iteration than this reference (README, Benchmarks); it is tested to give the same iterates
+(1e-10).  It needs the problem's
+f, l, lf in SX form and a C compiler, and falls back to the numpy path otherwise
+(info["backend"] says which ran).
 """
 from __future__ import annotations
 
@@ -56,6 +65,7 @@ from .result import SolverResult
 STATUSES = ("converged", "max_iterations", "regularization_limit", "line_search_failed")
 METHODS = ("ddp", "ilqr")
 REGULARIZATIONS = ("quu", "vxx")
+BACKENDS = ("compiled", "numpy")
 
 
 def _default_print(*args, **kwargs):
@@ -101,6 +111,11 @@ class DDPOptions:
         every failed factorisation.
     print_fn: where the table goes (default: print with flush=True).
     header_every: repeat the table header every so many iterations (0: only once).
+    backend: "compiled" (default): linearisation, backward sweep and rollouts in generated C
+        (`eyehand_casadi.solvers.ddp_compiled`, built on first use per problem and cached on disk;
+        compiler, flags and cache directory from `ddp_compiled.DEFAULTS`, see
+        `ddp_compiled.set_defaults`), falling back to "numpy" when the problem has no SX form or
+        no compiler works; "numpy": the reference implementation of this module.
     """
 
     method: str = "ddp"
@@ -122,6 +137,7 @@ class DDPOptions:
     verbose: int = 0
     print_fn: Callable[..., None] = field(default=_default_print, repr=False)
     header_every: int = 25
+    backend: str = "compiled"
 
     def validate(self) -> None:
         if self.method not in METHODS:
@@ -134,6 +150,8 @@ class DDPOptions:
             raise ValueError("lambda_factor must be > 1")
         if self.max_iterations < 0:
             raise ValueError("max_iterations must be >= 0")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -471,6 +489,66 @@ class _Table:
                            f"{e(lam, 10, '{:.2e}')}{e(grad, 10, '{:.2e}')}{t:9.3f}{note}")
 
 
+class _NumpyEngine:
+    """The reference iteration: batched derivative calls, `backward_pass`, `ClosedLoopRollout`."""
+
+    name = "numpy"
+
+    def __init__(self, problem, opts: DDPOptions, timings: dict):
+        self.problem, self.opts, self.timings = problem, opts, timings
+        self.rollout_fn = ClosedLoopRollout(problem)
+        self.hess_eval = (LagrangianHessian(problem.functions["lagrangian_hessian"], problem.nx, problem.nu)
+                          if opts.method == "ddp" else None)
+        self.derivs = self.X = self.U = None
+
+    def linearize(self, X, U):
+        pr = self.problem
+        d = pr.stage_derivatives(X, U)
+        term = pr.terminal_derivatives(X[-1])
+        d["lf_x"], d["lf_xx"] = term["lf_x"], term["lf_xx"]
+        self.derivs, self.X, self.U = d, X, U
+        return d["f"]
+
+    def _hessian_callback(self):
+        if self.hess_eval is None:
+            return None
+        X, U, ev, timings = self.X, self.U, self.hess_eval, self.timings
+
+        def cb(i, lam):
+            t0 = time.perf_counter()
+            out = ev(X[i], U[i], lam)
+            timings["lagrangian_hessians"] += time.perf_counter() - t0
+            return out
+
+        return cb
+
+    def backward(self, mu, **kw):
+        d = self.derivs
+        return backward_pass(d, d["lf_x"], d["lf_xx"], mu, self.opts.method, self.opts.regularization,
+                             self._hessian_callback(), **kw)
+
+    def rollout(self, X, U, k, K, alpha):
+        return forward_pass(self.problem, X, U, k, K, alpha, self.rollout_fn)
+
+
+class _CompiledEngine:
+    """The same three operations through `ddp_compiled.CompiledIteration` (C kernels and loops)."""
+
+    name = "compiled"
+
+    def __init__(self, compiled):
+        self.c = compiled
+
+    def linearize(self, X, U):
+        return self.c.linearize(X, U)
+
+    def backward(self, mu, **kw):
+        return self.c.backward(mu, **kw)
+
+    def rollout(self, X, U, k, K, alpha):
+        return self.c.rollout(X, U, k, K, alpha)
+
+
 def solve_ddp(problem, U0=None, X0=None, options: DDPOptions | None = None) -> SolverResult:
     """Solve `problem` (an OptimalControlProblem) by DDP or iLQR (options.method).
 
@@ -499,9 +577,12 @@ def solve_ddp(problem, U0=None, X0=None, options: DDPOptions | None = None) -> S
     the reduced Hessian; for ilqr it is the Gauss-Newton Hessian), "log" (one JSON-friendly dict
     per iteration; when the solve ends with "regularization_limit" a last entry with
     "event": "regularization_limit" records the failed attempt, which is not counted in
-    `iterations`), "timings" (seconds: derivatives, lagrangian_hessians (the per-stage h calls of
-    ddp, inside backward_pass and certificate), backward_pass, forward_pass (all line-search
-    rollouts), certificate, setup, other, total, per_iteration), "lambda_final", "method",
+    `iterations`), "timings" (seconds: build (obtaining the compiled kernels: 0 once built in this
+    process), derivatives (the linearisations), lagrangian_hessians (the per-stage h calls of the
+    numpy ddp path, inside backward_pass and certificate; 0 for the compiled backend, whose sweep
+    contracts the second derivatives itself), backward_pass, forward_pass (all line-search
+    rollouts), certificate, setup, other, total, per_iteration = (total - setup - build) /
+    iterations), "lambda_final", "method", "backend" ("compiled" or "numpy", the one that ran),
     "regularization", "initial_defect", "message".
 
     `iterations` counts the line searches (steps tried); the backward pass that finds an iterate
@@ -511,15 +592,26 @@ def solve_ddp(problem, U0=None, X0=None, options: DDPOptions | None = None) -> S
     opts.validate()
     t_start = time.perf_counter()
     N, nx, nu = problem.N, problem.nx, problem.nu
-    timings = {"setup": 0.0, "derivatives": 0.0, "lagrangian_hessians": 0.0, "backward_pass": 0.0,
+    timings = {"setup": 0.0, "build": 0.0, "derivatives": 0.0, "lagrangian_hessians": 0.0, "backward_pass": 0.0,
                "forward_pass": 0.0, "certificate": 0.0}
     say = opts.print_fn
     table = _Table(opts)
 
+    # --- the iteration's kernels: compiled (built or loaded on first use per problem) or numpy ---
+    engine = None
+    if opts.backend == "compiled":
+        from .ddp_compiled import compiled_iteration
+
+        compiled = compiled_iteration(problem, opts.method, opts.regularization)
+        if compiled is not None:
+            engine = _CompiledEngine(compiled)
+    if engine is None:
+        engine = _NumpyEngine(problem, opts, timings)
+    t_setup = time.perf_counter()
+    timings["build"] = t_setup - t_start
+
     # --- initial guess ------------------------------------------------------------------------
     U = np.zeros((N, nu)) if U0 is None else np.array(U0, dtype=float).reshape(N, nu)
-    rollout_fn = ClosedLoopRollout(problem)
-    hess_eval = LagrangianHessian(problem.functions["lagrangian_hessian"], nx, nu) if opts.method == "ddp" else None
     infeasible_start = False
     initial_defect = 0.0
     with np.errstate(all="ignore"):
@@ -532,32 +624,18 @@ def solve_ddp(problem, U0=None, X0=None, options: DDPOptions | None = None) -> S
             J = problem.trajectory_cost(X, U)
             if not (_finite(X, U) and math.isfinite(J)):
                 raise ValueError("the initial trajectory (X0, U0) or its cost is not finite")
-    timings["setup"] = time.perf_counter() - t_start
+    timings["setup"] = time.perf_counter() - t_setup
 
     def derivatives(X, U):
+        """Linearise about (X, U) (the engine keeps what the backward pass needs); returns f(x_k, u_k)."""
         t0 = time.perf_counter()
-        d = problem.stage_derivatives(X, U)
-        term = problem.terminal_derivatives(X[-1])
-        d["lf_x"], d["lf_xx"] = term["lf_x"], term["lf_xx"]
+        fv = engine.linearize(X, U)
         timings["derivatives"] += time.perf_counter() - t0
-        return d
+        return fv
 
-    def hessian_callback(X, U):
-        if hess_eval is None:
-            return None
-
-        def cb(i, lam):
-            t0 = time.perf_counter()
-            out = hess_eval(X[i], U[i], lam)
-            timings["lagrangian_hessians"] += time.perf_counter() - t0
-            return out
-
-        return cb
-
-    def run_backward(d, X, U, mu, **kw):
+    def run_backward(mu, **kw):
         t0 = time.perf_counter()
-        bp = backward_pass(d, d["lf_x"], d["lf_xx"], mu, opts.method, opts.regularization,
-                           hessian_callback(X, U), **kw)
+        bp = engine.backward(mu, **kw)
         return bp, time.perf_counter() - t0
 
     lam, dlam = float(opts.lambda_init), float(opts.dlambda_init)
@@ -570,9 +648,9 @@ def solve_ddp(problem, U0=None, X0=None, options: DDPOptions | None = None) -> S
         dlam = min(dlam / opts.lambda_factor, 1.0 / opts.lambda_factor)
         return (lam * dlam if lam > opts.lambda_min else 0.0), dlam
 
-    derivs = derivatives(X, U)
+    derivs = derivatives(X, U)  # not None: the engine is linearised about the current (X, U)
     if X0 is not None:
-        defect = np.abs(derivs["f"] - X[1:]).max(initial=0.0)
+        defect = np.abs(derivs - X[1:]).max(initial=0.0)
         initial_defect = float(max(defect, np.abs(X[0] - problem.x0).max()))
         infeasible_start = initial_defect > opts.feasibility_tol * (1.0 + np.abs(X).max())
 
@@ -592,7 +670,7 @@ def solve_ddp(problem, U0=None, X0=None, options: DDPOptions | None = None) -> S
         # --- backward pass, raising lambda until Quu_r is positive definite -------------------
         n_backward = 0
         while True:
-            bp, dt = run_backward(derivs, X, U, lam)
+            bp, dt = run_backward(lam)
             timings["backward_pass"] += dt
             n_backward += 1
             if bp.ok:
@@ -634,7 +712,7 @@ def solve_ddp(problem, U0=None, X0=None, options: DDPOptions | None = None) -> S
         t0 = time.perf_counter()
         for alpha in opts.alphas:
             trials += 1
-            Xn, Un, Jn = forward_pass(problem, X, U, bp.k, bp.K, alpha, rollout_fn)
+            Xn, Un, Jn = engine.rollout(X, U, bp.k, bp.K, alpha)
             finite = _finite(Xn, Un) and math.isfinite(Jn)
             expected = float(-alpha * (bp.dV[0] + alpha * bp.dV[1]))
             if not finite:
@@ -691,7 +769,7 @@ def solve_ddp(problem, U0=None, X0=None, options: DDPOptions | None = None) -> S
     # --- certificate and costates: unregularised backward pass about the final trajectory -----
     if derivs is None:
         derivs = derivatives(X, U)
-    cert, timings["certificate"] = run_backward(derivs, X, U, 0.0, compute_min_eig=True, allow_indefinite=True)
+    cert, timings["certificate"] = run_backward(0.0, compute_min_eig=True, allow_indefinite=True)
     if cert.ok:
         gains, feedforward, gains_lambda = cert.K, cert.k, 0.0
     elif last_ok_bp is not None:
@@ -702,19 +780,21 @@ def solve_ddp(problem, U0=None, X0=None, options: DDPOptions | None = None) -> S
     timings["total"] = total
     timings["other"] = total - sum(v for kk, v in timings.items() if kk not in ("total", "lagrangian_hessians"))
     timings["iterations"] = it
-    timings["per_iteration"] = (total - timings["setup"]) / max(it, 1)
+    timings["per_iteration"] = (total - timings["setup"] - timings["build"]) / max(it, 1)
 
     if opts.verbose >= 1:
-        say(f"DDP ({opts.method}, regularization {opts.regularization}): {status} after {it} iterations, "
+        say(f"DDP ({opts.method}, regularization {opts.regularization}, {engine.name}): {status} after {it} iterations, "
             f"cost {J:.10e} ({message})")
         say(f"  min eig Quu (unregularised) {cert.min_eig_quu:.4e}, lambda {lam:.3e}")
         say("  timings [s]: " + ", ".join(
             f"{name} {timings[name]:.4f}" for name in
-            ("derivatives", "lagrangian_hessians", "backward_pass", "forward_pass", "certificate", "setup", "total")))
+            ("build", "derivatives", "lagrangian_hessians", "backward_pass", "forward_pass", "certificate", "setup",
+             "total")))
         say("  (lagrangian_hessians: the per-stage h calls, included in backward_pass and certificate)")
 
     info = {
         "method": opts.method,
+        "backend": engine.name,
         "regularization": opts.regularization,
         "gains": gains,
         "feedforward": feedforward,

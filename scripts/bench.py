@@ -1,0 +1,567 @@
+#!/usr/bin/env python3
+"""Benchmarks side by side: DDP, iLQR, Ipopt and fatrop on one problem from one initial guess; the
+derivative floor; the whole search; DDP's scaling in N for each belief representation.
+
+    python scripts/bench.py [--config FILE] [--set KEY=VALUE ...] [--json FILE] [--quick]
+                            [--repeats 5] [--nlp-repeats 1] [--search-repeats 3]
+                            [--scaling-N 75 150 300 600] [--scaling-beliefs isotropic diagonal full]
+                            [--full-iterations 2] [--full-codegen] [--measure-full-compile]
+                            [--fresh-cache] [--cache-dir DIR] [--start best|INDEX] [--skip-nlp]
+
+What is measured (all wall times; medians over repeats, the samples are in the JSON):
+
+* one-off costs, apart from any solve: building the symbolic model, generating and compiling the
+  problem's derivative library (pipeline.build), the compiled DDP / iLQR iterations
+  (ddp_compiled.compiled_iteration), and constructing the Ipopt / fatrop solvers.  With a warm
+  cache the compile times are 0 (`cached`); --fresh-cache compiles everything in a new temporary
+  cache so that they are measured.
+* the search: all starts of the config's `search` section solved by DDP on `search.workers`
+  processes (0: all cores), as eyehand-solve does; its best start is "the best start".
+* from the best start (or --start INDEX; the same U0 for every solver): DDP (compiled), DDP with
+  the numpy reference backend, iLQR (compiled), and cold Ipopt and fatrop on the multiple-shooting
+  NLP (pipeline.nlp_options of the config): wall time, iterations, final cost, status, time per
+  iteration, and the time as a ratio to DDP's.
+* the floor: one batched evaluation of all generated derivatives along the trajectory
+  (stage_derivatives_map + lagrangian_hessian_map + terminal_derivatives of the problem's
+  library, evaluated through Function.buffer(), i.e. C only), and DDP's time per iteration as a
+  multiple of it, with the compiled iteration's own kernels (linearisation, one backward sweep,
+  one rollout) for the breakdown.
+* scaling: DDP from the first saccadic start for N in --scaling-N with tau = horizon / N (the
+  config's N * tau, 3 s by default), per belief representation: time per iteration, total,
+  iterations, and the fitted exponent of time per iteration ~ N^p.  The full representation has
+  no SX form, so DDP runs its numpy reference there; its derivatives are evaluated by CasADi's
+  virtual machine (faster than the library compiled at codegen.flags_full = -O0, and no 2.5-3 min
+  compile per N; --full-codegen compiles them instead) and only --full-iterations iterations are
+  run (its total is that truncated run's).  --measure-full-compile compiles the full library once
+  (N = 150) in a fresh cache and reports the time.
+* peak memory (max RSS) of this process and of its children (the search's workers).
+
+--quick (for CI): N = 20 at the config's tau (so the compiled code is shared with the tests),
+one repeat, scaling over N = 10, 20 at fixed tau for the isotropic belief only, NLP max_iter 100.
+
+Prints a table and writes every figure to --json FILE.  The machine's load matters: the numbers
+are medians of repeats and the JSON records the load average.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from eyehand_casadi import config as config_mod  # noqa: E402
+from eyehand_casadi.pipeline import build, ddp_options, nlp_options  # noqa: E402
+from eyehand_casadi.search import build_starts, run_search  # noqa: E402
+from eyehand_casadi.solvers import ddp_compiled  # noqa: E402
+from eyehand_casadi.solvers.ddp import solve_ddp  # noqa: E402
+
+TARGETS = {
+    "ddp_per_iteration_over_floor": ("<=", 3.0),
+    "ipopt_over_ddp": (">=", 10.0),
+    "fatrop_over_ddp": (">=", 2.0),
+    "search_total_s": ("<=", 5.0),
+}
+
+
+def quiet(*_a, **_k):
+    pass
+
+
+def median(xs):
+    return float(statistics.median(xs)) if xs else None
+
+
+def peak_memory_mb() -> dict:
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    return {"self_mb": own, "children_mb": kids}
+
+
+def time_calls(fn, repeats: int, min_time: float = 0.2) -> float:
+    """Median seconds per call of fn() over `repeats` samples, each of enough calls to last
+    ~min_time / repeats."""
+    fn()
+    t0 = time.perf_counter()
+    fn()
+    one = max(time.perf_counter() - t0, 1e-7)
+    inner = max(1, int(min_time / repeats / one))
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        samples.append((time.perf_counter() - t0) / inner)
+    return median(samples)
+
+
+def source_state() -> dict:
+    """The commit measured and whether the working tree differs from it (the figures depend on the
+    model's parameters in the default config)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+
+    def git(*a):
+        try:
+            r = subprocess.run(["git", *a], cwd=root, capture_output=True, text=True, timeout=10)
+            return r.stdout if r.returncode == 0 else None
+        except (OSError, subprocess.SubprocessError):
+            return None
+
+    status = git("status", "--porcelain")
+    commit = git("rev-parse", "HEAD")
+    return {"commit": commit.strip() if commit else None,
+            "modified": [ln[3:] for ln in status.splitlines() if "M" in ln[:2]] if status else []}
+
+
+def fit_exponent(Ns, ts) -> float | None:
+    pts = [(n, t) for n, t in zip(Ns, ts) if t and t > 0]
+    if len(pts) < 2:
+        return None
+    x = np.log([p[0] for p in pts])
+    y = np.log([p[1] for p in pts])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+# ------------------------------------------------------------------------------------------------
+def make_cfg(args, extra: list[str]) -> dict:
+    sets = list(args.set) + extra
+    if args.cache_dir:
+        sets.append(f"codegen.cache_dir={args.cache_dir}")
+    return config_mod.load_config(args.config, sets)
+
+
+def prepare(cfg: dict, methods=("ddp", "ilqr")) -> tuple:
+    """Problem (pipeline.build), its build info, and the compiled DDP and iLQR iterations built
+    with the config's codegen settings (before any fork, so the search's workers inherit them)."""
+    problem, info = build(cfg, quiet)
+    cg = cfg["codegen"]
+    iters = {}
+    for method in methods:
+        it = None
+        if cg["enabled"]:
+            it = ddp_compiled.compiled_iteration(problem.ocp, method, cfg["solver"]["regularization"],
+                                                 compiler=cg["compiler"], flags=cg["flags"],
+                                                 cache_dir=cg["cache_dir"], log=quiet)
+        iters[method] = it
+    return problem, info, iters
+
+
+def summary(res, wall_samples) -> dict:
+    wall = median(wall_samples)
+    its = int(res.iterations)
+    return {"wall_time_s": wall, "wall_time_samples_s": wall_samples, "iterations": its, "cost": float(res.cost),
+            "status": res.status, "time_per_iteration_s": wall / its if its > 0 else None}
+
+
+def run_ddp(problem, U0, opts, repeats, floor=None):
+    """DDP solves from U0; with `floor` (a function measuring the floor), the floor is measured
+    right after every solve so that each solve's ratio is taken under the same load."""
+    samples, floors, res = [], [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = solve_ddp(problem.ocp, U0=U0, options=opts)
+        samples.append(time.perf_counter() - t0)
+        if floor is not None:
+            floors.append(floor())
+    out = summary(res, samples)
+    if floor is not None:
+        its = max(1, int(res.iterations))
+        out["floor_samples_s"] = floors
+        out["per_iteration_over_floor_samples"] = [w / its / fl for w, fl in zip(samples, floors)]
+    t = res.info["timings"]
+    log = res.info["log"]
+    out.update(backend=res.info["backend"], method=res.info["method"],
+               n_backward=int(sum(e.get("n_backward", 0) for e in log)),
+               n_forward=int(sum(e.get("n_forward", 0) for e in log)),
+               timings={k: float(v) for k, v in t.items()},
+               certificate_min_eig_quu=res.info["certificate_min_eig_quu"])
+    return out, res
+
+
+def run_nlp(problem, U0, solver, opts, repeats):
+    from eyehand_casadi.solvers.nlp import build_nlp
+
+    t0 = time.perf_counter()
+    nlp = build_nlp(problem.ocp, solver, opts)
+    build_s = time.perf_counter() - t0
+    samples, res = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = nlp.solve(None, U0)
+        samples.append(time.perf_counter() - t0)
+    out = summary(res, samples)
+    out["build_s"] = build_s
+    out["primal_infeasibility"] = res.info.get("primal_infeasibility")
+    return out, res
+
+
+def floor_function(problem, X, U):
+    """One batched evaluation of all generated derivatives along (X, U): stage_derivatives_map,
+    lagrangian_hessian_map and terminal_derivatives of the problem's functions, each one call
+    through Function.buffer() (C only, no DM conversion)."""
+    from eyehand_casadi.ocp import _BufferedCall
+
+    ocp = problem.ocp
+    N = ocp.N
+    fs = ocp.functions
+    Xs = np.ascontiguousarray(X[:N])
+    Lam = np.ascontiguousarray(X[1:])  # any costate-sized input: the cost does not depend on it
+    U = np.ascontiguousarray(U)
+    sd = _BufferedCall(fs["stage_derivatives_map"])
+    lh = _BufferedCall(fs["lagrangian_hessian_map"])
+    td = _BufferedCall(fs["terminal_derivatives"])
+    xN = X[-1].copy()
+
+    def floor():
+        sd(Xs, U)
+        lh(Xs, U, Lam)
+        td(xN)
+
+    return floor
+
+
+def floor_and_kernels(problem, iters, X, U, repeats) -> dict:
+    """The floor and its parts, and the compiled iteration's kernels along the same trajectory."""
+    from eyehand_casadi.ocp import _BufferedCall
+
+    ocp = problem.ocp
+    N, nx = ocp.N, ocp.nx
+    fs = ocp.functions
+    Xs = np.ascontiguousarray(X[:N])
+    Lam = np.ascontiguousarray(X[1:])  # any costate-sized input: the cost does not depend on it
+    sd = _BufferedCall(fs["stage_derivatives_map"])
+    lh = _BufferedCall(fs["lagrangian_hessian_map"])
+    td = _BufferedCall(fs["terminal_derivatives"])
+    xN = X[-1].copy()
+
+    floor = floor_function(problem, X, U)
+    out = {"floor_s": time_calls(floor, repeats),
+           "stage_derivatives_s": time_calls(lambda: sd(Xs, U), repeats),
+           "lagrangian_hessians_s": time_calls(lambda: lh(Xs, U, Lam), repeats),
+           "floor_definition": "stage_derivatives_map + lagrangian_hessian_map + terminal_derivatives, "
+                               "one batched call each through Function.buffer() (no DM conversion)",
+           "library_compiled": not fs["stage_derivatives"].is_a("SXFunction") and not fs["stage_derivatives"].is_a("MXFunction")}
+    it = iters.get("ddp")
+    if it is not None:
+        it.linearize(X, U)
+        mu_ok = None
+        for mu in (0.0, 1e-6, 1e-3, 1.0, 1e3, 1e6, 1e9):
+            if it.backward(mu).ok:
+                mu_ok = mu
+                break
+        out["kernel_linearize_s"] = time_calls(lambda: it.linearize(X, U), repeats)
+        it.linearize(X, U)
+        if mu_ok is not None:
+            out["kernel_sweep_s"] = time_calls(lambda: it.backward(mu_ok), repeats)
+            bp = it.backward(mu_ok)
+            out["kernel_rollout_s"] = time_calls(lambda: it.rollout(X, U, bp.k, bp.K, 0.5), repeats)
+        out["kernel_sweep_mu"] = mu_ok
+    return out
+
+
+def scaling(args, base_sets, beliefs, Ns, scale_tau, horizon_s, max_iter_full, full_codegen) -> dict:
+    rows = []
+    for belief in beliefs:
+        for N in Ns:
+            sets = base_sets + [f"belief={belief}", f"horizon.N={N}"]
+            if scale_tau:
+                sets.append(f"horizon.tau={horizon_s / N!r}")
+            full = belief == "full"
+            if full and not full_codegen:
+                sets.append("codegen.enabled=false")
+            cfg = make_cfg(args, sets)
+            t0 = time.perf_counter()
+            problem, info, iters = prepare(cfg, ("ddp",))
+            one_off = time.perf_counter() - t0
+            starts = build_starts(problem, cfg["search"])
+            start = starts[1] if len(starts) > 1 else starts[0]
+            opts = ddp_options(cfg, 0, quiet)
+            if full:
+                opts.max_iterations = max_iter_full
+            out, res = run_ddp(problem, start.U0, opts, 1)
+            rows.append({"belief": belief, "N": N, "tau": cfg["horizon"]["tau"], "nx": problem.ocp.nx,
+                         "start": start.name, "backend": out["backend"], "iterations": out["iterations"],
+                         "status": out["status"], "cost": out["cost"], "total_s": out["wall_time_s"],
+                         "per_iteration_s": out["time_per_iteration_s"], "truncated": full,
+                         "n_backward": out["n_backward"], "n_forward": out["n_forward"],
+                         "per_sweep_s": out["timings"]["backward_pass"] / max(1, out["n_backward"]),
+                         "per_linearization_s": out["timings"]["derivatives"] / max(1, out["iterations"] + 1),
+                         "derivatives_compiled": bool(info.compiled),
+                         "codegen_flags": info.flags if info.compiled else None,
+                         "one_off_s": one_off, "codegen_build_s": info.build_time_s,
+                         "iteration_build_s": (iters["ddp"].build_info["build_time_s"] if iters.get("ddp") else None)})
+            r = rows[-1]
+            print(f"  scaling {belief:9s} N={N:4d} tau={r['tau']:.4g}: {r['backend']:8s} {r['iterations']:4d} it "
+                  f"{r['total_s']:8.3f} s, {1e3 * (r['per_iteration_s'] or 0):9.3f} ms/it  ({r['status']})", flush=True)
+    exps = {}
+    for belief in beliefs:
+        sel = [r for r in rows if r["belief"] == belief]
+        Ns_ = [r["N"] for r in sel]
+        exps[belief] = {key: fit_exponent(Ns_, [r[f"{key}_s"] for r in sel])
+                        for key in ("per_iteration", "total", "per_sweep", "per_linearization")}
+    return {"rows": rows, "exponents": exps, "tau_scaled": scale_tau, "horizon_s": horizon_s}
+
+
+def measure_full_compile(args) -> dict:
+    with tempfile.TemporaryDirectory(prefix="bench-full-") as tmp:
+        cfg = config_mod.load_config(args.config, list(args.set) + ["belief=full", "horizon.N=150",
+                                                                     f"codegen.cache_dir={tmp}"])
+        t0 = time.perf_counter()
+        _, info = build(cfg, quiet)
+        lib = Path(info.library) if info.library else None
+        return {"flags": info.flags, "build_s": info.build_time_s, "wall_s": time.perf_counter() - t0,
+                "library_bytes": lib.stat().st_size if lib and lib.exists() else None, "compiled": info.compiled}
+
+
+# ------------------------------------------------------------------------------------------------
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=None)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--nlp-repeats", type=int, default=1)
+    ap.add_argument("--search-repeats", type=int, default=3)
+    ap.add_argument("--scaling-N", type=int, nargs="*", default=[75, 150, 300, 600])
+    ap.add_argument("--scaling-beliefs", nargs="*", default=["isotropic", "diagonal", "full"])
+    ap.add_argument("--full-iterations", type=int, default=2)
+    ap.add_argument("--full-codegen", action="store_true")
+    ap.add_argument("--measure-full-compile", action="store_true")
+    ap.add_argument("--fresh-cache", action="store_true")
+    ap.add_argument("--cache-dir", default=None)
+    ap.add_argument("--start", default="best")
+    ap.add_argument("--skip-nlp", action="store_true")
+    args = ap.parse_args(argv)
+
+    t_all = time.perf_counter()
+    tmp = None
+    if args.fresh_cache:
+        tmp = tempfile.TemporaryDirectory(prefix="bench-cache-")
+        args.cache_dir = tmp.name
+    extra = []
+    if args.quick:
+        extra = ["horizon.N=20"]
+        args.repeats = 1
+        args.nlp_repeats = 1
+        args.search_repeats = 1
+        args.scaling_N = [10, 20]
+        args.scaling_beliefs = ["isotropic"]
+    report: dict = {"settings": {k: v for k, v in vars(args).items()}, "machine": {
+        "cpu_count": os.cpu_count(), "load_average_start": list(os.getloadavg())}, "source": source_state()}
+
+    # --- one-off costs ----------------------------------------------------------------------------
+    cfg = make_cfg(args, extra)
+    if args.quick:
+        cfg["nlp"]["max_iter"] = 100
+    cfg["solver"]["verbose"] = 0
+    t0 = time.perf_counter()
+    problem, info, iters = prepare(cfg)
+    one_off = {"total_s": time.perf_counter() - t0, "model_build_s": info.model_time_s,
+               "codegen_build_s": info.build_time_s, "codegen_cached": info.cached, "codegen_compiled": info.compiled,
+               "codegen_flags": info.flags, "codegen_load_s": info.load_time_s}
+    for method, it in iters.items():
+        one_off[f"{method}_iteration"] = dict(it.build_info) if it is not None else None
+    ocp = problem.ocp
+    N = ocp.N
+    report["problem"] = {"belief": cfg["belief"], "N": N, "tau": cfg["horizon"]["tau"], "nx": ocp.nx, "nu": ocp.nu}
+    print(f"problem: belief {cfg['belief']}, N = {N}, tau = {cfg['horizon']['tau']} s, nx = {ocp.nx}, nu = {ocp.nu}")
+    def built(it):
+        if it is None:
+            return "n/a"
+        return "cached" if it.build_info["cached"] else f"{it.build_info['build_time_s']:.1f} s"
+
+    print(f"one-off: model {info.model_time_s:.2f} s, derivative library "
+          f"{'cached' if info.cached else f'{info.build_time_s:.1f} s'} ({info.flags}), "
+          + ", ".join(f"{m} iteration {built(it)}" for m, it in iters.items()), flush=True)
+
+    # --- the search -----------------------------------------------------------------------------------
+    starts = build_starts(problem, cfg["search"])
+    workers = cfg["search"]["workers"]
+    search_samples, best, results = [], None, None
+    ddp_solve = lambda U0: solve_ddp(ocp, U0=U0, options=ddp_options(cfg, 0, quiet))  # noqa: E731
+    for _ in range(args.search_repeats):
+        t0 = time.perf_counter()
+        best, results = run_search(starts, ddp_solve, workers, quiet)
+        search_samples.append(time.perf_counter() - t0)
+    report["search"] = {"total_s": median(search_samples), "samples_s": search_samples, "n_starts": len(starts),
+                        "workers": min(len(starts), workers or os.cpu_count() or 1),
+                        "best_start": {"index": best, "name": starts[best].name, "cost": results[best].cost},
+                        "starts": [{"name": s.name, "cost": r.cost, "status": r.status, "iterations": r.iterations,
+                                    "solve_time_s": r.wall_time_s} for s, r in zip(starts, results)]}
+    print(f"search: {len(starts)} starts on {report['search']['workers']} workers: "
+          f"{report['search']['total_s']:.2f} s (median of {len(search_samples)}); best start {best + 1} "
+          f"({starts[best].name}), cost {results[best].cost:.6g}", flush=True)
+
+    # --- the solvers from one start -------------------------------------------------------------------
+    si = best if args.start == "best" else int(args.start)
+    U0 = starts[si].U0
+    report["start"] = {"index": si, "name": starts[si].name}
+    solvers = {}
+    rows = [("ddp", dict(method="ddp")), ("ddp-numpy", dict(method="ddp", backend="numpy")),
+            ("ilqr", dict(method="ilqr"))]
+    ddp_res = None
+    X0, _ = ocp.rollout(U0)
+    floor_fn = floor_function(problem, X0, U0)
+    floor_reps = max(5, 3 * args.repeats)
+    for name, kw in rows:
+        opts = ddp_options(cfg, 0, quiet, method=kw["method"])
+        opts.backend = kw.get("backend", "compiled")
+        reps = args.repeats if name != "ddp-numpy" else max(1, min(args.repeats, 3))
+        out, res = run_ddp(problem, U0, opts, reps, lambda: time_calls(floor_fn, floor_reps))
+        solvers[name] = out
+        if name == "ddp":
+            ddp_res = res
+        print(f"  {name:10s} done: {out['wall_time_s']:.3f} s", flush=True)
+    if not args.skip_nlp:
+        nopts = nlp_options(cfg)
+        for name in ("ipopt", "fatrop"):
+            try:
+                out, _ = run_nlp(problem, U0, name, nopts, args.nlp_repeats)
+            except Exception as e:  # a missing plugin must not lose the other figures
+                out = {"wall_time_s": None, "wall_time_samples_s": [], "iterations": None, "cost": None,
+                       "status": f"error: {e}", "time_per_iteration_s": None, "build_s": None}
+            solvers[name] = out
+            one_off[f"{name}_build_s"] = out.get("build_s")
+            print(f"  {name:10s} done: {out['wall_time_s'] if out['wall_time_s'] is None else round(out['wall_time_s'], 3)} s",
+                  flush=True)
+    t_ddp = solvers["ddp"]["wall_time_s"]
+    for out in solvers.values():
+        out["ratio_to_ddp"] = out["wall_time_s"] / t_ddp if out["wall_time_s"] and t_ddp else None
+    report["solvers"] = solvers
+    report["one_off"] = one_off
+
+    # --- the floor ----------------------------------------------------------------------------------------
+    fl = floor_and_kernels(problem, iters, ddp_res.X, ddp_res.U, max(5, 3 * args.repeats))
+    # the ratios: median over the solves of (solve time / iterations) / (floor measured right after)
+    fl["floor_samples_s"] = solvers["ddp"]["floor_samples_s"]
+    fl["floor_s"] = median(solvers["ddp"]["floor_samples_s"])
+    fl["ddp_per_iteration_s"] = solvers["ddp"]["time_per_iteration_s"]
+    fl["ddp_per_iteration_over_floor"] = median(solvers["ddp"]["per_iteration_over_floor_samples"])
+    fl["ddp_per_iteration_over_floor_samples"] = solvers["ddp"]["per_iteration_over_floor_samples"]
+    fl["numpy_per_iteration_over_floor"] = median(solvers["ddp-numpy"]["per_iteration_over_floor_samples"])
+    its = max(1, solvers["ddp"]["iterations"])
+    fl["ddp_sweeps_per_iteration"] = solvers["ddp"]["n_backward"] / its
+    fl["ddp_rollouts_per_iteration"] = solvers["ddp"]["n_forward"] / its
+    tm = solvers["ddp"]["timings"]
+    fl["ddp_breakdown_per_iteration_s"] = {k: tm[k] / its for k in ("derivatives", "backward_pass", "forward_pass", "other")}
+    report["floor"] = fl
+
+    # --- scaling ------------------------------------------------------------------------------------------
+    if args.scaling_N and args.scaling_beliefs:
+        horizon = cfg["horizon"]["N"] * cfg["horizon"]["tau"] if not args.quick else None
+        report["scaling"] = scaling(args, list(args.set), args.scaling_beliefs, args.scaling_N, not args.quick,
+                                    horizon or 0.0, args.full_iterations, args.full_codegen)
+    else:
+        report["scaling"] = {"rows": [], "exponents": {}, "tau_scaled": True, "horizon_s": None}
+    if args.measure_full_compile:
+        report["full_compile"] = measure_full_compile(args)
+
+    # --- targets, memory ----------------------------------------------------------------------------------
+    values = {"ddp_per_iteration_over_floor": fl["ddp_per_iteration_over_floor"],
+              "ipopt_over_ddp": solvers.get("ipopt", {}).get("ratio_to_ddp"),
+              "fatrop_over_ddp": solvers.get("fatrop", {}).get("ratio_to_ddp"),
+              "search_total_s": report["search"]["total_s"]}
+    report["targets"] = {}
+    for key, (op, target) in TARGETS.items():
+        v = values[key]
+        met = None if v is None else (v <= target if op == "<=" else v >= target)
+        report["targets"][key] = {"value": v, "target": f"{op} {target:g}", "met": met}
+    report["peak_memory"] = peak_memory_mb()
+    report["machine"]["load_average_end"] = list(os.getloadavg())
+    report["bench_wall_s"] = time.perf_counter() - t_all
+
+    print_report(report)
+    if args.json:
+        Path(args.json).write_text(json.dumps(_jsonable(report), indent=1, allow_nan=False))
+    if tmp is not None:
+        tmp.cleanup()
+    return 0
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, (np.floating, float)):
+        return float(o) if math.isfinite(o) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, (str, int, bool)) or o is None:
+        return o
+    return str(o)
+
+
+def print_report(r: dict):
+    def f(v, fmt="{:.3f}"):
+        return "-" if v is None else fmt.format(v)
+
+    p = r["problem"]
+    print()
+    print(f"== solvers from start {r['start']['index'] + 1} ({r['start']['name']}); belief {p['belief']}, N = {p['N']}")
+    print(f"{'solver':>10} {'wall [s]':>9} {'iters':>6} {'cost':>12} {'status':>22} {'ms/iter':>9} {'x DDP':>7}")
+    for name, s in r["solvers"].items():
+        print(f"{name:>10} {f(s['wall_time_s']):>9} {f(s['iterations'], '{:d}'):>6} {f(s['cost'], '{:.6g}'):>12} "
+              f"{str(s['status'])[:22]:>22} {f(s['time_per_iteration_s'] and 1e3 * s['time_per_iteration_s']):>9} "
+              f"{f(s.get('ratio_to_ddp'), '{:.1f}'):>7}")
+    o = r["one_off"]
+    print(f"one-off [s]: model {f(o['model_build_s'])}, derivative library {f(o['codegen_build_s'])} "
+          f"({'cached' if o['codegen_cached'] else 'built'}, {o['codegen_flags']}), "
+          + ", ".join(f"{m} iteration {f(o[m + '_iteration'] and o[m + '_iteration']['build_time_s'])}"
+                      for m in ("ddp", "ilqr"))
+          + "".join(f", {n} build {f(o.get(n + '_build_s'))}" for n in ("ipopt", "fatrop") if n + "_build_s" in o))
+    fl = r["floor"]
+    print(f"floor: {1e3 * fl['floor_s']:.3f} ms per batched evaluation of all derivatives "
+          f"(stage derivatives {1e3 * fl['stage_derivatives_s']:.3f}, Lagrangian Hessians {1e3 * fl['lagrangian_hessians_s']:.3f})")
+    print(f"  DDP per iteration {f(fl['ddp_per_iteration_s'] and 1e3 * fl['ddp_per_iteration_s'])} ms = "
+          f"{f(fl['ddp_per_iteration_over_floor'], '{:.2f}')} x floor (numpy reference: "
+          f"{f(fl['numpy_per_iteration_over_floor'], '{:.1f}')} x); per iteration "
+          f"{fl['ddp_sweeps_per_iteration']:.2f} sweeps, {fl['ddp_rollouts_per_iteration']:.2f} rollouts")
+    if "kernel_linearize_s" in fl:
+        print(f"  compiled kernels: linearisation {1e3 * fl['kernel_linearize_s']:.3f} ms, sweep "
+              f"{f(fl.get('kernel_sweep_s') and 1e3 * fl['kernel_sweep_s'])} ms, rollout "
+              f"{f(fl.get('kernel_rollout_s') and 1e3 * fl['kernel_rollout_s'])} ms")
+    s = r["search"]
+    print(f"search: {s['n_starts']} starts, {s['workers']} workers, {s['total_s']:.2f} s "
+          f"(samples {', '.join(f'{x:.2f}' for x in s['samples_s'])})")
+    sc = r["scaling"]
+    if sc["rows"]:
+        print("scaling (DDP; tau = horizon / N):" if sc["tau_scaled"] else "scaling (DDP; tau fixed):")
+        print(f"{'belief':>10} {'N':>5} {'backend':>9} {'iters':>6} {'sweeps':>7} {'total [s]':>10} {'ms/iter':>10} "
+              f"{'ms/sweep':>10}")
+        for row in sc["rows"]:
+            print(f"{row['belief']:>10} {row['N']:5d} {row['backend']:>9} {row['iterations']:6d} {row['n_backward']:7d} "
+                  f"{row['total_s']:10.3f} {1e3 * (row['per_iteration_s'] or 0):10.3f} {1e3 * row['per_sweep_s']:10.3f}"
+                  + ("  (truncated)" if row["truncated"] else ""))
+        for b, e in sc["exponents"].items():
+            print(f"  {b}: time per iteration ~ N^{f(e['per_iteration'], '{:.2f}')}, per backward sweep ~ "
+                  f"N^{f(e['per_sweep'], '{:.2f}')}, per linearisation ~ N^{f(e['per_linearization'], '{:.2f}')}, "
+                  f"total ~ N^{f(e['total'], '{:.2f}')}")
+    if "full_compile" in r:
+        fc = r["full_compile"]
+        print(f"full belief library: {f(fc['build_s'], '{:.1f}')} s to generate and compile at {fc['flags']}")
+    print("targets:")
+    for k, t in r["targets"].items():
+        print(f"  {k:30s} {f(t['value'], '{:.3g}'):>10} (target {t['target']}): "
+              f"{'met' if t['met'] else ('n/a' if t['met'] is None else 'NOT met')}")
+    m = r["peak_memory"]
+    print(f"peak memory: {m['self_mb']:.0f} MB (this process), {m['children_mb']:.0f} MB (largest child process: "
+          "search workers, compilers)")
+    print(f"load average {r['machine']['load_average_start']} -> {r['machine']['load_average_end']}, "
+          f"{r['machine']['cpu_count']} CPUs; bench {r['bench_wall_s']:.0f} s")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,245 @@
+"""The compiled DDP iteration (eyehand_casadi.solvers.ddp_compiled) against the numpy reference.
+
+The reference is `ddp.backward_pass` / `ddp.forward_pass` / `solve_ddp(backend="numpy")`; the fast
+path must give the same iterates (to 1e-10) and a SolverResult of the same structure.
+"""
+from __future__ import annotations
+
+import copy
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from eyehand_casadi.ocp import OptimalControlProblem
+from eyehand_casadi.solvers.ddp import (
+    ClosedLoopRollout,
+    DDPOptions,
+    LagrangianHessian,
+    backward_pass,
+    solve_ddp,
+)
+from eyehand_casadi.solvers.ddp_compiled import compiled_iteration
+
+TOL = 1e-10
+
+
+def close(a, b, tol=TOL):
+    """max |a - b| <= tol * max(1, max |b|)"""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert a.shape == b.shape
+    scale = max(1.0, float(np.max(np.abs(b)))) if b.size else 1.0
+    err = float(np.max(np.abs(a - b))) if b.size else 0.0
+    assert err <= tol * scale, f"max difference {err:.3e} > {tol:.0e} * {scale:.3e}"
+
+
+# ------------------------------------------------------------------------------------------------
+# The default eye-hand problem
+# ------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def eyehand(default_cfg, cache_dir):
+    from eyehand_casadi.pipeline import build
+    from eyehand_casadi.search import build_starts
+
+    cfg = copy.deepcopy(default_cfg)  # N = 150, tau = 0.02, isotropic: the default problem
+    cfg["codegen"]["cache_dir"] = str(cache_dir)
+    problem, _ = build(cfg, lambda m: None)
+    cg = cfg["codegen"]
+    for method, reg in (("ddp", "quu"), ("ilqr", "quu"), ("ddp", "vxx")):
+        it = compiled_iteration(problem.ocp, method, reg, compiler=cg["compiler"], flags=cg["flags"],
+                                cache_dir=cg["cache_dir"], log=lambda m: None)
+        assert it is not None, "the compiled iteration could not be built"
+    starts = build_starts(problem, cfg["search"])
+    return problem.ocp, starts[1].U0  # a saccadic start
+
+
+def _reference_backward(ocp, X, U, mu, method, regularization, **kw):
+    d = ocp.stage_derivatives(X, U)
+    t = ocp.terminal_derivatives(X[-1])
+    H = LagrangianHessian(ocp.functions["lagrangian_hessian"], ocp.nx, ocp.nu)
+    return backward_pass(d, t["lf_x"], t["lf_xx"], mu, method, regularization,
+                         lambda i, lam: H(X[i], U[i], lam), **kw)
+
+
+@pytest.mark.parametrize("method", ["ddp", "ilqr"])
+def test_backward_pass_equals_reference_incl_failed_factorisations(eyehand, method):
+    ocp, U0 = eyehand
+    X, _ = ocp.rollout(U0)
+    its = {reg: compiled_iteration(ocp, method, reg) for reg in ("quu", "vxx")}
+    for it in its.values():
+        if it is not None:
+            close(it.linearize(X, U0), X[1:], 1e-13)  # f along a rollout is the rollout
+    seen_fail = seen_ok = False
+    cases = [(0.0, "quu"), (1e-6, "quu"), (1e3, "quu"), (1e6, "quu")]
+    if method == "ddp":
+        cases += [(1e-2, "vxx"), (1e4, "vxx"), (1e8, "vxx")]
+    for mu, reg in cases:
+        ref = _reference_backward(ocp, X, U0, mu, method, reg, compute_min_eig=True)
+        got = its[reg].backward(mu, reg, compute_min_eig=True)
+        assert got.ok == ref.ok and got.failed_stage == ref.failed_stage, (mu, reg)
+        assert got.min_eig_quu == pytest.approx(ref.min_eig_quu, rel=1e-9, abs=1e-9)
+        for name in ("k", "K", "Vx", "Vxx", "dV"):
+            close(getattr(got, name), getattr(ref, name))
+        seen_fail |= not ref.ok
+        seen_ok |= ref.ok
+    assert seen_fail and seen_ok  # both branches exercised
+
+
+def test_rollout_equals_reference(eyehand):
+    ocp, U0 = eyehand
+    X, J = ocp.rollout(U0)
+    it = compiled_iteration(ocp, "ddp")
+    rng = np.random.default_rng(0)
+    k = 1e-3 * rng.normal(size=(ocp.N, ocp.nu))
+    K = 1e-2 * rng.normal(size=(ocp.N, ocp.nu, ocp.nx))
+    for alpha in (1.0, 0.3):
+        a = it.rollout(X, U0, k, K, alpha)
+        b = ClosedLoopRollout(ocp)(X, U0, k, K, alpha)
+        close(a[0], b[0], 1e-13)
+        close(a[1], b[1], 1e-13)
+        assert a[2] == pytest.approx(b[2], rel=1e-13)
+    Xz, Uz, Jz = it.rollout(X, U0, 0 * k, 0 * K, 1.0)  # no step: the same trajectory
+    close(Xz, X, 1e-13)
+    assert Jz == pytest.approx(J, rel=1e-13)
+
+
+@pytest.mark.parametrize("method,regularization", [("ddp", "quu"), ("ilqr", "quu"), ("ddp", "vxx")])
+def test_solve_gives_the_same_iterates(eyehand, method, regularization):
+    ocp, U0 = eyehand
+    n = 8
+    runs = {be: solve_ddp(ocp, U0=U0, options=DDPOptions(method=method, regularization=regularization,
+                                                          max_iterations=n, backend=be))
+            for be in ("compiled", "numpy")}
+    fast, ref = runs["compiled"], runs["numpy"]
+    assert fast.info["backend"] == "compiled" and ref.info["backend"] == "numpy"
+    assert fast.iterations == ref.iterations == n and fast.status == ref.status
+    # the regularisation was raised after failed factorisations, within the compared iterations
+    assert any(e["n_backward"] > 1 for e in ref.info["log"])
+    for a, b in zip(fast.info["log"], ref.info["log"]):
+        for key in ("iter", "n_backward", "n_forward", "n_nonfinite", "accepted", "alpha"):
+            assert a[key] == b[key], key
+        for key in ("lambda", "cost", "expected", "actual", "grad"):
+            assert a[key] == pytest.approx(b[key], rel=1e-8, abs=1e-12), key
+    close(fast.cost_history, ref.cost_history)
+    close(fast.X, ref.X)
+    close(fast.U, ref.U)
+    # Costates, gains and certificate come from the unregularised pass about the final iterate.
+    # After 8 iterations that pass is indefinite (least-squares at the failing stages), where a
+    # 1e-15 change of X moves V_x by ~1e-7 relative, so they are compared about the same iterate.
+    it = compiled_iteration(ocp, method, regularization)
+    it.linearize(ref.X, ref.U)
+    a = it.backward(0.0, regularization, compute_min_eig=True, allow_indefinite=True)
+    b = _reference_backward(ocp, ref.X, ref.U, 0.0, method, regularization, compute_min_eig=True, allow_indefinite=True)
+    assert a.ok == b.ok == ref.info["certificate_ok"]
+    close(a.Vx, ref.costates)
+    close(a.Vx, b.Vx)
+    if ref.info["certificate_ok"]:
+        close(a.K, ref.info["gains"])
+        close(a.k, ref.info["feedforward"])
+    assert a.min_eig_quu == pytest.approx(b.min_eig_quu, rel=1e-9)
+    # the same result structure
+    assert set(fast.info) == set(ref.info)
+    assert set(fast.info["timings"]) == set(ref.info["timings"])
+    assert fast.info["timings"]["per_iteration"] < ref.info["timings"]["per_iteration"]
+
+
+# ------------------------------------------------------------------------------------------------
+# Small problems: whole solves, statuses, fallbacks
+# ------------------------------------------------------------------------------------------------
+def cartpole(N=12, dt=0.05):
+    x = ca.SX.sym("x", 4)
+    u = ca.SX.sym("u", 1)
+    th, v, om = x[1], x[2], x[3]
+    den = 1.0 + 0.3 * ca.sin(th) ** 2
+    force = u[0] * (1 + 0.2 * ca.sin(th)) + 0.02 * u[0] ** 2 * ca.cos(th)
+    acc = (force + 0.3 * ca.sin(th) * (0.5 * om ** 2 - 9.81 * ca.cos(th))) / den
+    alp = (-force * ca.cos(th) - 0.15 * om ** 2 * ca.cos(th) * ca.sin(th) + 1.3 * 9.81 * ca.sin(th)) / (0.5 * den)
+    f = ca.Function("f", [x, u], [x + dt * ca.vertcat(v, om, acc, alp)])
+    l = ca.Function("l", [x, u], [dt * (ca.sumsqr(x) + 2.0 * u[0] ** 2 + 0.3 * u[0] * x[1])])
+    lf = ca.Function("lf", [x], [5 * ca.sumsqr(x - ca.DM([0.5, 0.1, 0, 0])) + 0.5 * ca.cos(x[1])])
+    return OptimalControlProblem(f, l, lf, np.array([0.1, 0.1, 0.0, -0.1]), N)
+
+
+def nonconvex(x0):
+    x = ca.SX.sym("x", 1)
+    u = ca.SX.sym("u", 1)
+    f = ca.Function("f", [x, u], [x + 0.1 * u])
+    l = ca.Function("l", [x, u], [0.1 * x[0] ** 2 + (u[0] ** 2 - 1) ** 2])
+    lf = ca.Function("lf", [x], [x[0] ** 2])
+    return OptimalControlProblem(f, l, lf, np.array([x0]), 10)
+
+
+def sqrt_problem():
+    """The full step of the first iteration has NaN rollouts (sqrt of a negative position)."""
+    x = ca.SX.sym("x", 2)
+    u = ca.SX.sym("u", 1)
+    f = ca.Function("f", [x, u], [ca.vertcat(x[0] + 0.1 * x[1], x[1] + 0.1 * u[0])])
+    l = ca.Function("l", [x, u], [1e-3 * u[0] ** 2 + 1e-3 * x[1] ** 2 + 0.01 * ca.sqrt(x[0] + 0.5)])
+    lf = ca.Function("lf", [x], [10 * (ca.sqrt(x[0]) - 0.3) ** 2 + x[1] ** 2])
+    return OptimalControlProblem(f, l, lf, np.array([1.0, 0.0]), 10)
+
+
+CASES = [
+    ("cartpole", cartpole, {}),
+    ("nonconvex", lambda: nonconvex(0.5), {}),                      # failed Cholesky, recovery
+    ("saddle", lambda: nonconvex(0.0), {}),                         # line_search_failed, min eig < 0
+    ("reg_limit", lambda: nonconvex(0.5), {"lambda_max": 1.0}),     # regularization_limit
+    ("nan", sqrt_problem, {}),                                      # non-finite rollouts rejected
+]
+
+
+@pytest.mark.parametrize("method", ["ddp", "ilqr"])
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_small_problems_whole_solves_agree(case, method, cache_dir):
+    _, make, kw = case
+    prob = make()
+    assert compiled_iteration(prob, method, "quu", cache_dir=cache_dir, log=lambda m: None) is not None
+    runs = {be: solve_ddp(prob, options=DDPOptions(method=method, backend=be, **kw)) for be in ("compiled", "numpy")}
+    fast, ref = runs["compiled"], runs["numpy"]
+    assert fast.info["backend"] == "compiled"
+    assert fast.status == ref.status and fast.iterations == ref.iterations
+    assert [e["n_backward"] for e in fast.info["log"]] == [e["n_backward"] for e in ref.info["log"]]
+    assert [e["n_nonfinite"] for e in fast.info["log"] if "n_nonfinite" in e] == \
+           [e["n_nonfinite"] for e in ref.info["log"] if "n_nonfinite" in e]
+    close(fast.cost_history, ref.cost_history, 1e-9)
+    close(fast.U, ref.U, 1e-9)
+    close(fast.costates, ref.costates, 1e-9)
+    assert fast.info["certificate_min_eig_quu"] == pytest.approx(ref.info["certificate_min_eig_quu"], rel=1e-8)
+    assert fast.info["certificate_ok"] == ref.info["certificate_ok"]
+    for key in ("gains", "feedforward"):
+        if ref.info[key] is None:
+            assert fast.info[key] is None
+        else:
+            close(fast.info[key], ref.info[key], 1e-9)
+
+
+def test_infeasible_warm_start_agrees(cache_dir):
+    prob = cartpole()
+    compiled_iteration(prob, "ddp", "quu", cache_dir=cache_dir, log=lambda m: None)
+    opt = solve_ddp(prob, options=DDPOptions(backend="numpy"))
+    X0 = opt.X + 0.05 * np.random.default_rng(5).normal(size=opt.X.shape)
+    runs = {be: solve_ddp(prob, U0=opt.U, X0=X0, options=DDPOptions(backend=be)) for be in ("compiled", "numpy")}
+    assert runs["compiled"].info["initial_defect"] == pytest.approx(runs["numpy"].info["initial_defect"], rel=1e-12)
+    assert runs["compiled"].iterations == runs["numpy"].iterations
+    close(runs["compiled"].U, runs["numpy"].U, 1e-9)
+
+
+def test_problem_without_sx_form_falls_back_to_numpy():
+    # an MX model with a linear solve has no SX expansion: the compiled backend is not available
+    x = ca.MX.sym("x", 2)
+    u = ca.MX.sym("u", 1)
+    A = ca.vertcat(ca.horzcat(2 + x[0] ** 2, 0.1), ca.horzcat(0.1, 1.0))
+    f = ca.Function("f", [x, u], [x + 0.1 * ca.solve(A, ca.vertcat(x[1], u[0]), "ldl")])
+    l = ca.Function("l", [x, u], [ca.sumsqr(x) + u[0] ** 2])
+    lf = ca.Function("lf", [x], [10 * ca.sumsqr(x - 1)])
+    prob = OptimalControlProblem(f, l, lf, np.array([0.0, 0.0]), 8)
+    assert compiled_iteration(prob, "ddp") is None
+    res = solve_ddp(prob)
+    assert res.info["backend"] == "numpy" and res.status == "converged"
+    ref = solve_ddp(prob, options=DDPOptions(backend="numpy"))
+    assert res.cost == ref.cost
+
+
+def test_backend_option_is_validated():
+    with pytest.raises(ValueError, match="backend"):
+        solve_ddp(nonconvex(0.5), options=DDPOptions(backend="fortran"))
