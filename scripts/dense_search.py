@@ -3,10 +3,10 @@
 
     python scripts/dense_search.py --config configs/default.yaml [--set KEY=VALUE ...] [--json FILE]
 
-Runs the config's search, then a dense one (every order of the two gates and the target, also
-gate-only and target-only orders, lead times from 0 to 0.9 s in 0.1 s steps, target delays
--0.2 to 0.4 s), and prints both best costs and their relative difference.  The default search is
-good enough when it is within 1% of the dense one.
+Runs the config's search, then a dense one that contains it (both gate orders and the target,
+also gate-only and target-only orders; lead times from 0 to 1.6 s and target delays from -0.4 to
+0.4 s, in 0.1 s steps, plus the config's own values), and prints both best costs and their
+relative difference.  The default search is good enough when it is within 1% of the dense one.
 """
 import argparse
 import copy
@@ -21,9 +21,18 @@ from eyehand_casadi.search import build_starts, run_search
 DENSE = {
     "orders": [["first_gate", "second_gate", "target"], ["second_gate", "first_gate", "target"],
                ["first_gate", "second_gate"], ["first_gate", "target"], ["target"]],
-    "lead_times_s": [round(0.1 * i, 2) for i in range(10)],
-    "target_delays_s": [-0.2, 0.0, 0.2, 0.4],
+    "lead_times_s": [round(0.1 * i, 2) for i in range(17)],
+    "target_delays_s": [round(0.1 * i, 2) for i in range(-4, 5)],
 }
+
+
+def dense_search_config(search_cfg: dict) -> dict:
+    """The dense grid, united with the config's own orders and times (so it contains the default search)."""
+    dense = copy.deepcopy(search_cfg)
+    dense["orders"] = DENSE["orders"] + [o for o in search_cfg["orders"] if o not in DENSE["orders"]]
+    for key in ("lead_times_s", "target_delays_s"):
+        dense[key] = sorted(set(DENSE[key]) | set(search_cfg[key]))
+    return dense
 
 
 def main(argv=None):
@@ -40,7 +49,7 @@ def main(argv=None):
     problem, _ = build(cfg)
     solve = local_solver(cfg, problem)
     out = {}
-    for label, search_cfg in (("default", cfg["search"]), ("dense", dict(copy.deepcopy(cfg["search"]), **DENSE))):
+    for label, search_cfg in (("default", cfg["search"]), ("dense", dense_search_config(cfg["search"]))):
         starts = build_starts(problem, search_cfg)
         print(f"{label} search: {len(starts)} starts")
         t0 = time.perf_counter()
