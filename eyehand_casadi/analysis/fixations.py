@@ -26,14 +26,18 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-# Default saccade threshold, scene widths per second.  Why 1.0:
-# * the scene spans about 45 degrees of visual field in the experiment, so 1 scene width/s is
-#   about 45 deg/s, inside the 30-100 deg/s range of the usual human I-VT thresholds;
-# * the hands cross the scene (about 0.8 scene widths) in 3 s, i.e. 0.3 scene widths/s, faster
-#   between obstacles but well below 1; smooth pursuit follows a hand, so it stays below too;
-# * a saccade of the model moves the gaze by at least about a fovea radius (0.035) in one or a
-#   few steps of tau = 0.01-0.02 s: 0.035 / 0.02 = 1.75 scene widths/s or more, above 1.
-DEFAULT_VELOCITY_THRESHOLD = 1.0
+# Default saccade threshold, scene widths per second.  Why 0.6:
+# * the scene spans about 45 degrees of visual field in the experiment, so 0.6 scene widths/s is
+#   about 27 deg/s, at the low end of the usual human I-VT thresholds (30-100 deg/s);
+# * the model's own saccades: with the default latency_speed 0.3 scene widths/s (config `model`),
+#   an eye moving at twice that speed or more loses a factor exp(-4) of its time since the last
+#   saccade per step, i.e. it is blind as after a saccade.  Solutions make such saccades at
+#   0.9 scene widths/s (a threshold of 1.0 took them for part of a fixation);
+# * the hands cross the scene (about 0.8 scene widths) in 3 s, i.e. 0.3 scene widths/s, and pass
+#   the gates at up to ~1.5 times that; smooth pursuit follows a hand, so it stays below 0.6 too;
+# * a saccade between scene elements moves the gaze by at least about a fovea radius (0.035) in
+#   one or a few steps of tau = 0.02-0.04 s: 0.035 / 0.04 = 0.9 scene widths/s or more.
+DEFAULT_VELOCITY_THRESHOLD = 0.6
 # Default minimum fixation duration, seconds.  Why 0.05: longer than two steps at tau = 0.02 s, so
 # a saccade interrupted by a slow step or two is still one saccade, and shorter than the model's
 # post-saccadic delay (mu = 0.15 s), so short (e.g. corrective) fixations are still reported.
@@ -99,9 +103,9 @@ def detect_fixations(
     """Fixations and saccades of a gaze trace by velocity threshold (see the module docstring).
 
     t: (N+1,) strictly increasing times in seconds; gaze: (N+1, 2) positions in scene widths.
-    velocity_threshold: saccade speed threshold in scene widths/s (default 1.0, about 45 deg/s for
-    the experiment's 45-degree scene; above hand and pursuit speeds, below a one-step saccade of a
-    fovea radius); min_duration: shortest fixation in s (default 0.05 s).
+    velocity_threshold: saccade speed threshold in scene widths/s (default 0.6, about 27 deg/s for
+    the experiment's 45-degree scene; twice the model's default latency speed, above hand and
+    pursuit speeds, below a one-step saccade of a fovea radius); min_duration: shortest fixation in s (default 0.05 s).
     Returns (fixations, saccades), both in time order.
     """
     t = np.asarray(t, dtype=float).reshape(-1)

@@ -25,7 +25,7 @@ model:
                              # ~0.02 s) and the hands rush through the gates (1.4x their mean speed); with 0.001 the hands stay known well
                              # enough that the eye need not watch them (paper sec. 4.2: sigma_h > 0 -> the eye follows the hands)
   sigma_c: 0.001             # target and obstacles; not given. Tuned (was 0.01) as the paper says (sec. 5): with 0.005-0.01 the gaze stays on a
-                             # gate until its hand passes (lead ~0.03 s); with 0.001 a seen obstacle stays known and the gaze leaves ~0.2 s early
+                             # gate until its hand passes (lead 0.01-0.03 s); with 0.001 a seen obstacle stays known and the gaze leaves ~0.2 s early
   # Eq. 6: foveation g = sigma_o (0.5 + d~ / (2 sqrt(d~^2+1))), d~ = (d - eta) / l_d
   sigma_o: 5.0e-4            # peripheral observation noise density (variance x s); not given. Tuned (was 0.004) with the gate width: a ~1 s
                              # fixation between two obstacles 0.04 apart (g ~ 0.03 sigma_o for each) brings them to std ~0.004, while
@@ -68,11 +68,11 @@ scene:
     # the hands to the target (nothing in the cost makes a hand pass between its obstacles: an off-path gate is passed
     # outside), the right gate at y 0.4 (hand there at ~1.2 s, time to look first) and the left at 0.7 (~2.3 s, so the
     # gaze can leave it for the target before the hand arrives)
-  obstacle_size: 0.008       # obstacle half-width, for drawing and the overlap check (was 0.02; the gap is 0.04)
+  obstacle_size: 0.012       # obstacle half-width, for drawing and the overlap check (was 0.02; the centres are 0.04 apart)
   k0: 1.0                    # time since the last saccade at the start (s): settled, well past mu
 
 prior:                       # initial belief variances (per coordinate)
-  hand_variance: 1.0e-6      # hands known well (proprioception): std 0.001 (was 1e-5), near the steady state sqrt(sigma_h^2 sigma_p) = 3e-6
+  hand_variance: 1.0e-5      # hands known well (proprioception): std 0.003; proprioception brings it to its steady state ~3e-6 in ~1 s
   target_variance: 1.0e-3    # std 0.03: peripheral vision
   obstacle_variance: 1.0e-3  # std 0.03
 
