@@ -77,7 +77,7 @@ def cache_key(functions: dict[str, ca.Function], compiler_id: str, flags: str) -
     return h.hexdigest()
 
 
-def _sha256_file(path: Path) -> str:
+def sha256_file(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -94,7 +94,7 @@ def _valid_entry(lib: Path, manifest: Path) -> bool:
         return False
     try:
         meta = json.loads(manifest.read_text())
-        return meta.get("sha256") == _sha256_file(lib)
+        return meta.get("sha256") == sha256_file(lib)
     except (OSError, ValueError):
         return False
 
@@ -116,7 +116,7 @@ def _build(functions: dict[str, ca.Function], name: str, compiler: str, flags: s
         # Move the finished library into place first, then the manifest that vouches for it: a
         # reader that finds a manifest always finds the library it describes.
         os.replace(out, lib)
-        meta = dict(meta, sha256=_sha256_file(lib), c_bytes=c_file.stat().st_size)
+        meta = dict(meta, sha256=sha256_file(lib), c_bytes=c_file.stat().st_size)
         write_bytes_atomic(manifest, json.dumps(meta, indent=1).encode())
 
 

@@ -45,13 +45,13 @@ import subprocess
 import sys
 import tempfile
 import time
-import weakref
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from ..codegen import compile_functions, compiler_identity, default_cache_dir
+from ..codegen import compile_functions, compiler_identity, default_cache_dir, sha256_file
+from .cache import problem_cache
 from .ddp import METHODS, BackwardPass, LagrangianHessian, backward_pass
 
 KERNELS = ("linearize", "sweep_step", "terminal", "rollout_step")
@@ -353,14 +353,6 @@ int ehc_rollout(kernel_t step, kernel_t term, int N, int nx, int nu,
 """
 
 
-def _sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def driver_library(compiler: str = "cc", flags: str = "-O2", cache_dir=None, log=None) -> tuple[str | None, float, bool]:
     """Path of the compiled driver (built once, cached like the generated code: private build
     directory, atomic rename, a manifest with the library's SHA-256), the build time, and whether
@@ -374,7 +366,7 @@ def driver_library(compiler: str = "cc", flags: str = "-O2", cache_dir=None, log
     lib = cache / f"ddp_driver-{key[:20]}.so"
     manifest = lib.with_suffix(".json")
     try:
-        if lib.is_file() and manifest.is_file() and json.loads(manifest.read_text()).get("sha256") == _sha256_file(lib):
+        if lib.is_file() and manifest.is_file() and json.loads(manifest.read_text()).get("sha256") == sha256_file(lib):
             return str(lib), 0.0, True
     except (OSError, ValueError):
         pass
@@ -391,7 +383,7 @@ def driver_library(compiler: str = "cc", flags: str = "-O2", cache_dir=None, log
             log(f"warning: compiling the DDP driver failed ({err[0] if err else 'no message'})")
             return None, time.perf_counter() - t0, False
         os.replace(out, lib)
-        meta = json.dumps({"key": key, "compiler": comp_id, "flags": flags, "sha256": _sha256_file(lib)})
+        meta = json.dumps({"key": key, "compiler": comp_id, "flags": flags, "sha256": sha256_file(lib)})
         fd, tmpm = tempfile.mkstemp(dir=cache, prefix=f".{manifest.name}.", suffix=".tmp")
         with os.fdopen(fd, "w") as fh:
             fh.write(meta)
@@ -600,17 +592,7 @@ _CACHE: dict[int, dict] = {}
 
 
 def _problem_entry(problem) -> dict:
-    pid = id(problem)
-    key = (id(problem.f), id(problem.l), id(problem.lf), problem.N)
-    entry = _CACHE.get(pid)
-    if entry is None or entry["ref"]() is not problem:
-        entry = {"ref": weakref.ref(problem), "key": key, "data": {}}
-        _CACHE[pid] = entry
-        weakref.finalize(problem, _CACHE.pop, pid, None)
-    elif entry["key"] != key:
-        entry["key"] = key
-        entry["data"] = {}
-    return entry["data"]
+    return problem_cache(_CACHE, problem, (id(problem.f), id(problem.l), id(problem.lf), problem.N))
 
 
 # Compiler settings for iterations built on demand (by solve_ddp, or compiled_iteration without

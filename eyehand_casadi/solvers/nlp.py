@@ -40,13 +40,13 @@ codegen for long solves of a big one.
 from __future__ import annotations
 
 import time
-import weakref
 from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from .cache import problem_cache
 from .result import SolverResult
 
 SOLVERS = ("ipopt", "fatrop")
@@ -115,18 +115,8 @@ _CACHE: dict[int, dict] = {}
 
 
 def _problem_cache(problem) -> dict:
-    pid = id(problem)
     funs = problem.functions
-    key = (id(funs["f"]), id(funs["l"]), id(funs["lf"]))
-    entry = _CACHE.get(pid)
-    if entry is None or entry["ref"]() is not problem:
-        entry = {"ref": weakref.ref(problem), "key": key, "data": {}}
-        _CACHE[pid] = entry
-        weakref.finalize(problem, _CACHE.pop, pid, None)
-    elif entry["key"] != key:
-        entry["key"] = key
-        entry["data"] = {}
-    return entry["data"]
+    return problem_cache(_CACHE, problem, (id(funs["f"]), id(funs["l"]), id(funs["lf"])))
 
 
 def _second_order_ok(fun: ca.Function) -> bool:
