@@ -256,6 +256,10 @@ def batched_functions(fun: dict[str, ca.Function], N: int) -> dict[str, ca.Funct
     out["stage_derivatives_map"] = fun["stage_derivatives"].map("stage_derivatives_map", "serial", N, [], [])
     out["lagrangian_hessian_map"] = fun["lagrangian_hessian"].map("lagrangian_hessian_map", "serial", N, [], [])
     out["l_map"] = fun["l"].map("l_map", "serial", N, [], [])
+    # Every single stage function too (f_x_map, l_uu_map, ...): one call for a whole trajectory.
+    for name in ("f", "f_x", "f_u", "l_x", "l_u", "l_xx", "l_uu", "l_ux"):
+        if name in fun:
+            out[f"{name}_map"] = fun[name].map(f"{name}_map", "serial", N, [], [])
     nx, nu = fun["f"].size1_in(0), fun["f"].size1_in(1)
     xs, us = ca.MX.sym("x", nx), ca.MX.sym("u", nu)
     step = ca.Function("rollout_step", [xs, us], [fun["f"](xs, us), fun["l"](xs, us)])

@@ -171,3 +171,15 @@ def test_post_saccadic_delay_blinds_then_recovers(default_cfg):
     assert just_after[t_i] > 0.9 * params.delay_amplitude
     assert settled[t_i] < 0.05 * params.sigma_o
     assert abs(settled[o_i] - params.sigma_o) < 0.01 * params.sigma_o
+
+
+def test_single_derivative_functions_are_batched_over_the_stages(default_cfg):
+    params, sc = model_parameters(default_cfg), scene(default_cfg)
+    prob = build_problem(params, sc, 6, "isotropic")
+    fn = prob.ocp.functions
+    U = _random_controls(np.random.default_rng(5), 6)
+    X, _ = prob.ocp.rollout(U)
+    for name in ("f_x", "f_u", "l_x", "l_u", "l_xx", "l_uu", "l_ux"):
+        batched = np.array(fn[f"{name}_map"](X[:-1].T, U.T))
+        per_stage = np.hstack([np.array(fn[name](X[k], U[k])) for k in range(6)])
+        assert batched.shape == per_stage.shape and np.array_equal(batched, per_stage), name
