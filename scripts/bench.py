@@ -236,14 +236,12 @@ def floor_and_kernels(problem, iters, X, U, repeats) -> dict:
     from eyehand_casadi.ocp import _BufferedCall
 
     ocp = problem.ocp
-    N, nx = ocp.N, ocp.nx
+    N = ocp.N
     fs = ocp.functions
     Xs = np.ascontiguousarray(X[:N])
     Lam = np.ascontiguousarray(X[1:])  # any costate-sized input: the cost does not depend on it
     sd = _BufferedCall(fs["stage_derivatives_map"])
     lh = _BufferedCall(fs["lagrangian_hessian_map"])
-    td = _BufferedCall(fs["terminal_derivatives"])
-    xN = X[-1].copy()
 
     floor = floor_function(problem, X, U)
     out = {"floor_s": time_calls(floor, repeats),

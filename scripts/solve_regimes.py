@@ -18,7 +18,6 @@ plainly where our model does not do what the paper describes.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path

@@ -1,7 +1,6 @@
 """The gaze-schedule search on the eye-hand problem (issue: DDP and the search)."""
 import copy
 
-import numpy as np
 import pytest
 
 from eyehand_casadi.analysis.metrics import analyse

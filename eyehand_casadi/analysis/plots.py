@@ -13,7 +13,6 @@ None computes it.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
