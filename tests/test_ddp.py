@@ -24,6 +24,8 @@ from eyehand_casadi.solvers.ddp import (
     solve_ddp,
 )
 
+from problems import nonconvex_problem
+
 METHODS = ("ddp", "ilqr")
 
 
@@ -470,16 +472,6 @@ def sqrt_problem():
     l = ca.Function("l", [x, u], [1e-3 * u[0] ** 2 + 1e-3 * x[1] ** 2 + 0.01 * ca.sqrt(x[0] + 0.5)])
     lf = ca.Function("lf", [x], [10 * (ca.sqrt(x[0]) - 0.3) ** 2 + x[1] ** 2])
     return OptimalControlProblem(f, l, lf, np.array([1.0, 0.0]), 10)
-
-
-def nonconvex_problem(x0):
-    """Stage cost (u^2 - 1)^2: l_uu = -4 at the initial guess u = 0."""
-    x = ca.SX.sym("x", 1)
-    u = ca.SX.sym("u", 1)
-    f = ca.Function("f", [x, u], [x + 0.1 * u])
-    l = ca.Function("l", [x, u], [0.1 * x[0] ** 2 + (u[0] ** 2 - 1) ** 2])
-    lf = ca.Function("lf", [x], [x[0] ** 2])
-    return OptimalControlProblem(f, l, lf, np.array([x0]), 10)
 
 
 def _assert_clean(res):

@@ -21,6 +21,8 @@ from eyehand_casadi.solvers.ddp import (
 )
 from eyehand_casadi.solvers.ddp_compiled import compiled_iteration
 
+from problems import nonconvex_problem as nonconvex
+
 TOL = 1e-10
 
 
@@ -158,15 +160,6 @@ def cartpole(N=12, dt=0.05):
     l = ca.Function("l", [x, u], [dt * (ca.sumsqr(x) + 2.0 * u[0] ** 2 + 0.3 * u[0] * x[1])])
     lf = ca.Function("lf", [x], [5 * ca.sumsqr(x - ca.DM([0.5, 0.1, 0, 0])) + 0.5 * ca.cos(x[1])])
     return OptimalControlProblem(f, l, lf, np.array([0.1, 0.1, 0.0, -0.1]), N)
-
-
-def nonconvex(x0):
-    x = ca.SX.sym("x", 1)
-    u = ca.SX.sym("u", 1)
-    f = ca.Function("f", [x, u], [x + 0.1 * u])
-    l = ca.Function("l", [x, u], [0.1 * x[0] ** 2 + (u[0] ** 2 - 1) ** 2])
-    lf = ca.Function("lf", [x], [x[0] ** 2])
-    return OptimalControlProblem(f, l, lf, np.array([x0]), 10)
 
 
 def sqrt_problem():
