@@ -164,20 +164,16 @@ def ddp_options(cfg: dict, verbose: int, echo=log, method: str | None = None):
 
 def print_iteration_table(result: SolverResult, echo=log):
     """The iteration table of a finished DDP solve, from its log (the search runs starts silently
-    in parallel, then shows the winner's table)."""
-    echo(" iter        cost    expected      actual    alpha    lambda      grad  time[s]")
+    in parallel, then shows the winner's table), in the same format as the live table."""
+    from .solvers.ddp import DDPOptions, IterationTable
 
-    def e(v, w=12, fmt="{:.5e}"):
-        return ("-" if v is None else fmt.format(v)).rjust(w)
-
+    table = IterationTable(DDPOptions(verbose=1, print_fn=echo, header_every=0))
     if result.cost_history:
-        echo(f"{0:5d}{e(result.cost_history[0])}{e(None)}{e(None)}{e(None, 9)}{e(None, 10)}{e(None, 10)}{e(None, 9)}")
+        table.row(0, result.cost_history[0], None, None, None, None, None, 0.0)
     for row in result.info.get("log", []):
-        if not row.get("accepted"):
-            continue
-        echo(f"{row['iter']:5d}{e(row.get('cost'))}{e(row.get('expected'))}{e(row.get('actual'))}"
-             f"{e(row.get('alpha'), 9, '{:.2e}')}{e(row.get('lambda'), 10, '{:.2e}')}"
-             f"{e(row.get('grad'), 10, '{:.2e}')}{e(row.get('time'), 9, '{:.3f}')}")
+        if row.get("accepted"):
+            table.row(row["iter"], row.get("cost"), row.get("expected"), row.get("actual"), row.get("alpha"),
+                      row.get("lambda"), row.get("grad"), row.get("time") or 0.0)
 
 
 def print_timings(result: SolverResult, echo=log):

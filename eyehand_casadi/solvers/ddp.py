@@ -463,7 +463,9 @@ def _jsonable(v):
     return v if math.isfinite(v) else None
 
 
-class _Table:
+class IterationTable:
+    """The live iteration table of solve_ddp (also used to replay a finished solve's log)."""
+
     COLS = (" iter", "        cost", "    expected", "      actual", "    alpha", "    lambda",
             "      grad", "  time[s]")
 
@@ -595,7 +597,7 @@ def solve_ddp(problem, U0=None, X0=None, options: DDPOptions | None = None) -> S
     timings = {"setup": 0.0, "build": 0.0, "derivatives": 0.0, "lagrangian_hessians": 0.0, "backward_pass": 0.0,
                "forward_pass": 0.0, "certificate": 0.0}
     say = opts.print_fn
-    table = _Table(opts)
+    table = IterationTable(opts)
 
     # --- the iteration's kernels: compiled (built or loaded on first use per problem) or numpy ---
     engine = None
