@@ -9,6 +9,7 @@ import argparse
 import sys
 
 from .config import ConfigError, load_config
+from .solvers.common import NLP_SOLVERS, SOLVERS
 
 EXIT_USAGE = 2
 
@@ -37,7 +38,7 @@ def _load(args) -> dict:
 
 def solve_main(argv=None) -> int:
     ap = _common_parser("eyehand-solve", "Solve the eye-hand belief-space problem of a config and write the results.")
-    ap.add_argument("--solver", choices=("ddp", "ilqr", "ipopt", "fatrop"), default=None,
+    ap.add_argument("--solver", choices=SOLVERS, default=None,
                     help="solver (default: the config's solver.name)")
     ap.add_argument("--animate", action="store_true", help="also write the animation (GIF, or MP4 with ffmpeg)")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
@@ -60,7 +61,7 @@ def solve_main(argv=None) -> int:
 
 def compare_main(argv=None) -> int:
     ap = _common_parser("eyehand-compare", "Solve with DDP and with Ipopt from the same start and compare the solutions.")
-    ap.add_argument("--solvers", nargs="+", choices=("ipopt", "fatrop"), default=["ipopt"],
+    ap.add_argument("--solvers", nargs="+", choices=NLP_SOLVERS, default=["ipopt"],
                     help="NLP solvers to compare with (default: ipopt)")
     ap.add_argument("--no-cold", action="store_true", help="skip the cold NLP solves; only KKT check and polish")
     args = ap.parse_args(argv)

@@ -48,6 +48,38 @@ class BuildInfo:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class CodegenOptions:
+    """How generated C is compiled: the derivative library, the compiled DDP iteration and the NLP
+    JIT all take this one object; the home of the codegen defaults (the config's `codegen` section
+    uses these names)."""
+
+    # Generate C and compile it; False evaluates with CasADi's virtual machine.
+    enabled: bool = True
+    # The C compiler command (split like a shell command line).
+    compiler: str = "cc"
+    # Flags of the derivative library and the compiled DDP iteration.  Measured (README,
+    # scripts/codegen_flags.py): -O2 evaluates 1.5x faster than -O1 for about the same compile time.
+    flags: str = "-O2"
+    # The full belief's generated file is 31 MB, 2.3-3 min to compile at -O0 (over 15 min at -O1),
+    # and the -O0 library evaluates slower than CasADi's virtual machine (51 against 21 ms a stage):
+    # not compiled unless compile_full, then with flags_full.
+    compile_full: bool = False
+    flags_full: str = "-O0"
+    # None: $XDG_CACHE_HOME/eyehand-casadi or ~/.cache/eyehand-casadi.
+    cache_dir: str | None = None
+    # The compiled DDP iteration's stage loops (a few loops of hand-written C).
+    driver_flags: str = "-O2"
+    # The NLP JIT (nlpsol jit=True, CasADi's "shell" compiler plugin): -O1, and max_num_dir 1 (the
+    # oracle's directional derivatives per sweep), which keeps the generated derivative code small
+    # and cuts compile time ~10x against CasADi's default 64 at similar speed.
+    nlp_flags: str = "-O1"
+    nlp_max_num_dir: int | None = 1
+
+    def cache_path(self) -> Path:
+        return Path(self.cache_dir) if self.cache_dir else default_cache_dir()
+
+
 def default_cache_dir() -> Path:
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "eyehand-casadi"

@@ -1,6 +1,8 @@
 """Loading and validating configuration files.
 
-A config is YAML with the sections of `configs/default.yaml`.  Every key is checked against
+A config is YAML with the sections of `configs/default.yaml`.  Model and scene values live only
+there; the solver and code-generation numerics not set there take the defaults of their options
+classes (`OPTION_DEFAULTS`: DDPOptions, NLPOptions, CodegenOptions, under the same names).  Every key is checked against
 SCHEMA: unknown keys (with a did-you-mean), wrong types and out-of-range values raise a
 `ConfigError` with a one-line message naming the dotted key and what was expected.  Keys missing
 from a file take the default config's values, so a file may hold only what it changes.
@@ -10,13 +12,17 @@ from __future__ import annotations
 import copy
 import difflib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Callable
 
 import yaml
 
-from .model.parameters import ModelParameters, Scene
+from .codegen import CodegenOptions
+from .model.belief import BELIEFS
+from .model.parameters import LATENCY_MODELS, LATENCY_NORMS, PROPRIOCEPTIVE_CAPS, ModelParameters, Scene
+from .solvers.common import BACKENDS, REGULARIZATIONS, SOLVERS, DDPOptions
+from .solvers.nlp import NLPOptions
 
 # The defaults ship inside the package (configs/default.yaml is a link to this file), so an installed
 # copy finds them wherever it runs.
@@ -54,13 +60,13 @@ SCHEMA: dict[str, Any] = {
         "tau": POS,
         "N": Field("int", lambda n: n >= 2, "an integer >= 2"),
     },
-    "belief": Field("str", choices=("isotropic", "diagonal", "full")),
+    "belief": Field("str", choices=BELIEFS),
     "model": {
-        "latency_model": Field("str", choices=("paper", "gaussian")),
+        "latency_model": Field("str", choices=LATENCY_MODELS),
         "latency_speed": POS,
         "alpha_k": NONNEG,
         "norm_eps": POS,
-        "latency_norm": Field("str", choices=("paper", "shifted")),
+        "latency_norm": Field("str", choices=LATENCY_NORMS),
         "sigma_h": NONNEG,
         "sigma_c": NONNEG,
         "sigma_o": POSVAR,
@@ -71,7 +77,7 @@ SCHEMA: dict[str, Any] = {
         "mu": NONNEG,
         "l_k": POS,
         "sigma_p": POSVAR,
-        "proprioceptive_cap": Field("str", choices=("fusion", "none")),
+        "proprioceptive_cap": Field("str", choices=PROPRIOCEPTIVE_CAPS),
     },
     "cost": {
         "action_weight": POS,
@@ -96,13 +102,13 @@ SCHEMA: dict[str, Any] = {
         "obstacle_variance": POSVAR,
     },
     "solver": {
-        "name": Field("str", choices=("ddp", "ilqr", "ipopt", "fatrop")),
+        "name": Field("str", choices=SOLVERS),
         "max_iterations": Field("int", lambda n: n >= 1, "an integer >= 1"),
         "tol_expected": NONNEG,
         "tol_cost": NONNEG,
         "tol_grad": NONNEG,
-        "regularization": Field("str", choices=("quu", "vxx")),
-        "backend": Field("str", choices=("compiled", "numpy")),
+        "regularization": Field("str", choices=REGULARIZATIONS),
+        "backend": Field("str", choices=BACKENDS),
         "verbose": Field("int", lambda n: 0 <= n <= 2, "0, 1 or 2"),
     },
     "nlp": {
@@ -324,9 +330,24 @@ def _read_yaml(path: Path) -> dict:
     return {} if data is None else data
 
 
+# Sections whose keys that are fields of an options class take that class's defaults, under the
+# same names (the packaged YAML does not repeat them).
+OPTION_CLASSES = (("solver", DDPOptions), ("nlp", NLPOptions), ("codegen", CodegenOptions))
+
+
+def option_defaults() -> dict:
+    """{section: {key: default}} of the config keys whose defaults live in an options class."""
+    out = {}
+    for section, cls in OPTION_CLASSES:
+        names = {f.name: f for f in fields(cls)}
+        out[section] = {key: names[key].default for key in SCHEMA[section] if key in names}
+    return out
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> dict:
-    """The resolved, validated configuration: default.yaml, then the file, then the overrides."""
-    base = _validate(_read_yaml(DEFAULT_CONFIG), SCHEMA)
+    """The resolved, validated configuration: the options classes' defaults, default.yaml, then
+    the file, then the overrides."""
+    base = _validate(_merge(option_defaults(), _read_yaml(DEFAULT_CONFIG)), SCHEMA)
     cfg = base
     if path is not None and Path(path).resolve() != DEFAULT_CONFIG:
         user = _read_yaml(Path(path))

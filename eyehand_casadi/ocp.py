@@ -67,6 +67,9 @@ class OptimalControlProblem:
         if not self.functions:
             self.functions = derivative_functions(self.f, self.l, self.lf)
             self.functions.update(batched_functions(self.functions, self.N))
+        # The buffered evaluators of `_call`, one per function name, built on first use (they
+        # hold CasADi buffers, which do not pickle: dropped by __getstate__).
+        self._evaluators: dict[str, _BufferedCall] = {}
 
     def use_functions(self, replacements: dict[str, ca.Function]):
         """Swap in other versions (e.g. compiled) of per-stage functions and rebuild the batched ones."""
@@ -81,16 +84,15 @@ class OptimalControlProblem:
         """problem.functions[name] at `args` (arrays in CasADi's column-major layout, i.e. the
         stage-first C-order arrays of the batched functions), outputs as flat arrays."""
         fun = self.functions[name]
-        cache = self.__dict__.setdefault("_evaluators", {})
-        ev = cache.get(name)
+        ev = self._evaluators.get(name)
         if ev is None or ev.fun is not fun:
             ev = _BufferedCall(fun)
-            cache[name] = ev
+            self._evaluators[name] = ev
         return ev(*args)
 
     def __getstate__(self):
         state = dict(self.__dict__)
-        state.pop("_evaluators", None)  # CasADi buffers do not pickle; rebuilt on demand
+        state["_evaluators"] = {}  # CasADi buffers do not pickle; rebuilt on demand
         return state
 
     def rollout(self, U: np.ndarray, x0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
@@ -126,6 +128,13 @@ class OptimalControlProblem:
                          np.asarray(U, float).reshape(self.N, self.nu),
                          np.asarray(Lam, float).reshape(self.N, self.nx))
         return _unbatch(dict(zip(LAGRANGIAN_OUTPUTS, out)), self.N, self.nx, self.nu)
+
+    def control_hessians(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """l_uu at all stages, (N, nu, nu) (one call of l_uu_map)."""
+        X = np.asarray(X, dtype=float)
+        (out,) = self._call("l_uu_map", X[: self.N].reshape(self.N, self.nx),
+                            np.asarray(U, float).reshape(self.N, self.nu))
+        return _unbatch({"l_uu": out}, self.N, self.nx, self.nu)["l_uu"]
 
     def terminal_derivatives(self, xN: np.ndarray) -> dict[str, np.ndarray]:
         lf, lf_x, lf_xx = self._call("terminal_derivatives", np.asarray(xN, float).reshape(self.nx))

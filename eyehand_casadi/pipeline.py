@@ -5,20 +5,30 @@ solvers, the analysis and the output files together.
 """
 from __future__ import annotations
 
+import copy
 import datetime as _dt
+import functools
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from . import config as config_mod
-from .codegen import BuildInfo, compile_functions, default_cache_dir
+from .codegen import BuildInfo, CodegenOptions, compile_functions
+from .guesses import plain_guess
 from .io import write_json_atomic, write_npz_atomic, write_yaml_atomic
 from .model import layout
 from .ocp import COMPILED_FUNCTIONS
 from .problem import EyeHandProblem, build_problem
+from .search import Start, build_starts, run_search, starts_summary
+from .solvers.callbacks import IterationTable, replay
+from .solvers.common import METHODS, NLP_SOLVERS, DDPOptions
+from .solvers.compare import compare_solutions, format_comparison
+from .solvers.ddp import DDPSolver
+from .solvers.nlp import NLPOptions, NLPSolver
 from .solvers.result import SolverResult
 
 
@@ -33,55 +43,40 @@ def build(cfg: dict, echo=log) -> tuple[EyeHandProblem, BuildInfo]:
     scene = config_mod.scene(cfg)
     problem = build_problem(params, scene, cfg["horizon"]["N"], cfg["belief"])
     model_time = time.perf_counter() - t0
-    cg = cfg["codegen"]
+    cg = codegen_options(cfg)
     full = cfg["belief"] == "full"
-    if cg["enabled"] and not (full and not cg["compile_full"]):
+    if cg.enabled and not (full and not cg.compile_full):
         per_stage = {k: problem.ocp.functions[k] for k in COMPILED_FUNCTIONS}
-        flags = cg["flags_full"] if full else cg["flags"]
+        flags = cg.flags_full if full else cg.flags
         if full:
             echo(f"code generation: the full belief's derivatives are large; compiling with {flags} "
                  "(minutes the first time, cached afterwards)")
         compiled, info = compile_functions(
-            per_stage, problem.ocp.name, compiler=cg["compiler"], flags=flags,
-            cache_dir=cg["cache_dir"], log=lambda m: print(m, file=sys.stderr, flush=True),
+            per_stage, problem.ocp.name, compiler=cg.compiler, flags=flags,
+            cache_dir=cg.cache_dir, log=lambda m: print(m, file=sys.stderr, flush=True),
         )
         problem.ocp.use_functions(compiled)
     else:
-        why = "code generation disabled" if not cg["enabled"] else \
+        why = "code generation disabled" if not cg.enabled else \
             "belief full: CasADi's virtual machine (codegen.compile_full is false)"
-        info = BuildInfo(False, False, 0.0, 0.0, None, None, cg["compiler"], cg["flags"], why)
+        info = BuildInfo(False, False, 0.0, 0.0, None, None, cg.compiler, cg.flags, why)
     info.model_time_s = model_time
     if info.compiled:
         how = "cached library" if info.cached else f"fresh build, {info.build_time_s:.1f} s"
         echo(f"code generation: {how} ({Path(info.library).name}, flags {info.flags})")
     else:
         echo(f"code generation: off ({info.message})")
-    if ddp_backend(cfg) == "compiled":
-        prepare_compiled_iteration(cfg, problem, echo)
     return problem, info
 
 
 def ddp_backend(cfg: dict) -> str:
     """The DDP backend a config asks for: the compiled iteration needs code generation."""
-    sv = cfg["solver"]
-    return sv["backend"] if cfg["codegen"]["enabled"] and sv["name"] in ("ddp", "ilqr") else "numpy"
+    return cfg["solver"]["backend"] if cfg["codegen"]["enabled"] else "numpy"
 
 
-def prepare_compiled_iteration(cfg: dict, problem: EyeHandProblem, echo=log):
-    """Build (or load) the compiled DDP iteration once, before the search forks its workers, so that
-    every start uses it and it lands in the config's cache directory."""
-    from .solvers.ddp_compiled import compiled_iteration
-
-    cg, sv = cfg["codegen"], cfg["solver"]
-    it = compiled_iteration(problem.ocp, sv["name"], sv["regularization"], compiler=cg["compiler"],
-                            flags=cg["flags"], cache_dir=cg["cache_dir"] or str(default_cache_dir()),
-                            log=lambda m: print(m, file=sys.stderr, flush=True))
-    if it is None:
-        echo("compiled DDP iteration: not available for this problem; the numpy reference runs")
-        return
-    bi = getattr(it, "build_info", {}) or {}
-    how = "cached" if bi.get("cached") else f"built in {bi.get('build_time_s', 0.0):.1f} s"
-    echo(f"compiled DDP iteration ({sv['name']}, {sv['regularization']}): {how}")
+def codegen_options(cfg: dict) -> CodegenOptions:
+    """The config's `codegen` section as the CodegenOptions every compiled part uses."""
+    return CodegenOptions(**cfg["codegen"])
 
 
 def default_out_dir(config_path: str | None) -> Path:
@@ -154,26 +149,37 @@ def write_run(out_dir: Path, cfg: dict, arrays: dict, summary: dict):
     write_json_atomic(out_dir / "summary.json", summary)
 
 
-def ddp_options(cfg: dict, verbose: int, echo=log, method: str | None = None):
-    from .solvers.ddp import DDPOptions
-
+def ddp_options(cfg: dict, method: str | None = None) -> DDPOptions:
+    """The config's `solver` section as DDPOptions (its keys that are DDPOptions fields)."""
     sv = cfg["solver"]
-    return DDPOptions(method=method or sv["name"], backend=ddp_backend(cfg), regularization=sv["regularization"], max_iterations=sv["max_iterations"],
-                      tol=sv["tol_expected"], tol_cost=sv["tol_cost"], tol_grad=sv["tol_grad"], verbose=verbose, print_fn=echo)
+    names = {f.name for f in fields(DDPOptions)}
+    return DDPOptions(method=method or sv["name"], **{k: v for k, v in sv.items() if k in names and k != "method"})
+
+
+def ddp_solver(cfg: dict, problem: EyeHandProblem, method: str | None = None, echo=log) -> DDPSolver:
+    """The DDP solver of a config, built once (its compiled iteration built or loaded here, before
+    the search forks its workers, so every start uses it)."""
+    solver = DDPSolver(problem.ocp, ddp_options(cfg, method), ddp_backend(cfg), codegen_options(cfg),
+                       log=lambda m: print(m, file=sys.stderr, flush=True))
+    if ddp_backend(cfg) == "compiled":
+        if solver.backend != "compiled":
+            echo("compiled DDP iteration: not available for this problem; the numpy reference runs")
+        else:
+            bi = solver.build_info
+            how = "cached" if bi.get("cached") else f"built in {bi.get('build_time_s', 0.0):.1f} s"
+            echo(f"compiled DDP iteration ({solver.options.method}, {solver.options.regularization}): {how}")
+    return solver
+
+
+def iteration_callbacks(verbose: int, echo=log) -> tuple:
+    """The callbacks of solver.verbose: 0 none, 1 the iteration table, 2 with every trial."""
+    return (IterationTable(echo, details=verbose >= 2),) if verbose >= 1 else ()
 
 
 def print_iteration_table(result: SolverResult, echo=log):
     """The iteration table of a finished DDP solve, from its log (the search runs starts silently
-    in parallel, then shows the winner's table), in the same format as the live table."""
-    from .solvers.ddp import DDPOptions, IterationTable
-
-    table = IterationTable(DDPOptions(verbose=1, print_fn=echo, header_every=0))
-    if result.cost_history:
-        table.row(0, result.cost_history[0], None, None, None, None, None, 0.0)
-    for row in result.info.get("log", []):
-        if row.get("accepted"):
-            table.row(row["iter"], row.get("cost"), row.get("expected"), row.get("actual"), row.get("alpha"),
-                      row.get("lambda"), row.get("grad"), row.get("time") or 0.0)
+    in parallel, then shows the winner's table): the live table's callback, replayed."""
+    replay(result.info.get("log", []), result.cost_history, (IterationTable(echo, header_every=0, summary=False),))
 
 
 def print_timings(result: SolverResult, echo=log):
@@ -182,11 +188,16 @@ def print_timings(result: SolverResult, echo=log):
         echo("time: " + ", ".join(f"{k} {v:.3f} s" for k, v in t.items() if isinstance(v, float) and k != "per_iteration"))
 
 
-def nlp_options(cfg: dict):
-    from .solvers.nlp import NLPOptions
+def nlp_options(cfg: dict) -> NLPOptions:
+    """The config's `nlp` section as NLPOptions (its keys that are NLPOptions fields)."""
+    names = {f.name for f in fields(NLPOptions)}
+    return NLPOptions(**{k: v for k, v in cfg["nlp"].items() if k in names})
 
-    n = cfg["nlp"]
-    return NLPOptions(tol=n["tol"], max_iter=n["max_iter"], codegen=n["codegen"], verbose=n["verbose"])
+
+def nlp_solver(cfg: dict, problem: EyeHandProblem, name: str, warm_start: bool = False) -> NLPSolver:
+    """The multiple-shooting NLP solver `name` of a config, built once (JIT when nlp.codegen)."""
+    codegen = codegen_options(cfg) if cfg["nlp"]["codegen"] else None
+    return NLPSolver(problem.ocp, name, nlp_options(cfg), codegen, warm_start)
 
 
 def load_warm_start(path: str, problem: EyeHandProblem) -> dict:
@@ -207,37 +218,39 @@ def load_warm_start(path: str, problem: EyeHandProblem) -> dict:
 
 
 def local_solver(cfg: dict, problem: EyeHandProblem, name: str | None = None, verbose: int = 0, echo=log):
-    """A function U0 -> SolverResult for the named solver (default: the config's)."""
-    from .solvers.ddp import solve_ddp
-    from .solvers.nlp import solve_nlp
-
+    """A function U0 -> SolverResult for the named solver (default: the config's), whose solver
+    object is built here once."""
     name = name or cfg["solver"]["name"]
-    if name in ("ddp", "ilqr"):
-        opts = ddp_options(cfg, verbose, echo, method=name)
-        return lambda U0: solve_ddp(problem.ocp, U0=U0, options=opts)
-    opts = nlp_options(cfg)
-    return lambda U0: solve_nlp(problem.ocp, None, U0, solver=name, options=opts)
+    if name in METHODS:
+        return functools.partial(ddp_solver(cfg, problem, name, echo).solve, callbacks=iteration_callbacks(verbose, echo))
+    return nlp_solver(cfg, problem, name).solve
 
 
-def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log) -> tuple[SolverResult, dict]:
+class Plan(NamedTuple):
+    """What `solve_plan` found: the result, the extra summary fields, and the start it used."""
+
+    result: SolverResult
+    extra: dict
+    start: Start
+
+
+def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log) -> Plan:
     """Solve with the config's solver, through the gaze-schedule search when enabled.
 
-    Returns the best result and the extra summary fields (`starts`, `best_start`, certificate).
-    An NLP solver with `nlp.warm_start` starts from that solution (multipliers included) instead.
+    Returns the best result, the extra summary fields (`starts`, `best_start`, certificate) and
+    the start it came from.  An NLP solver with `nlp.warm_start` starts from that solution
+    (multipliers included) instead.
     """
-    from .guesses import plain_guess
-    from .search import build_starts, run_search, starts_summary
-    from .solvers.nlp import solve_nlp
-
     name = cfg["solver"]["name"]
     verbose = cfg["solver"]["verbose"]
     sc = cfg["search"]
     extra = {}
-    if name in ("ipopt", "fatrop") and cfg["nlp"]["warm_start"]:
+    if name in NLP_SOLVERS and cfg["nlp"]["warm_start"]:
         ws = load_warm_start(cfg["nlp"]["warm_start"], problem)
         echo(f"{name}: warm start from {cfg['nlp']['warm_start']}" + (" with its costates as multipliers" if ws["costates"] is not None else ""))
-        result = solve_nlp(problem.ocp, ws["X"], ws["U"], solver=name, costates_init=ws["costates"], options=nlp_options(cfg))
+        result = nlp_solver(cfg, problem, name, ws["costates"] is not None).solve(ws["U"], ws["X"], ws["costates"])
         extra["warm_start"] = cfg["nlp"]["warm_start"]
+        start = Start("warm_start", (), ws["U"])
     elif sc["enabled"]:
         starts = build_starts(problem, sc)
         echo(f"search: {len(starts)} starts ({'plain + ' if sc['include_plain'] else ''}gaze orders x lead times x "
@@ -245,25 +258,26 @@ def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log) -> tuple[SolverResu
         t0 = time.perf_counter()
         best, results = run_search(starts, local_solver(cfg, problem, name, 0, echo), sc["workers"], echo)
         wall = time.perf_counter() - t0
-        result = results[best]
+        result, start = results[best], starts[best]
         extra["starts"] = starts_summary(starts, results)
-        extra["best_start"] = {"index": best, "name": starts[best].name}
+        extra["best_start"] = {"index": best, "name": start.name}
         extra["search_time_s"] = wall
-        echo(f"search: best start {best + 1} ({starts[best].name}), cost {result.cost:.6g}; {wall:.1f} s in all")
-        if verbose >= 1 and name in ("ddp", "ilqr"):
+        echo(f"search: best start {best + 1} ({start.name}), cost {result.cost:.6g}; {wall:.1f} s in all")
+        if verbose >= 1 and name in METHODS:
             echo("iterations of the best start:")
             print_iteration_table(result, echo)
     else:
-        U0 = plain_guess(problem.scene, problem.N, problem.params.tau)
-        result = local_solver(cfg, problem, name, verbose, echo)(U0)
+        start = Start("plain", (), plain_guess(problem.scene, problem.N, problem.params.tau))
+        result = local_solver(cfg, problem, name, verbose, echo)(start.U0)
     if verbose >= 1:
         print_timings(result, echo)
-    if name in ("ddp", "ilqr"):
-        extra["certificate_min_eig_quu"] = result.info.get("certificate_min_eig_quu")
+    if name in METHODS:
+        extra.update({k: result.info.get(k) for k in ("certificate_min_eig_quu", "certificate_margin",
+                                                     "certificate_margin_stage")})
     else:
         extra["primal_infeasibility"] = result.info.get("primal_infeasibility")
         extra["dual_infeasibility"] = result.info.get("dual_infeasibility")
-    return result, extra
+    return Plan(result, extra, start)
 
 
 def write_figures(out_dir: Path, cfg: dict, arrays: dict, metrics: dict, result: SolverResult, echo=log) -> list[str]:
@@ -285,24 +299,42 @@ def write_figures(out_dir: Path, cfg: dict, arrays: dict, metrics: dict, result:
     return written
 
 
-def run_solve(cfg: dict, config_path: str | None, echo=log) -> RunOutput:
+def with_output_dir(cfg: dict, config_path: str | None, suffix: str = "") -> dict:
+    """A copy of `cfg` whose output.dir is set (runs/<config name>-<timestamp><suffix> if null)."""
+    out = copy.deepcopy(cfg)
+    if not out["output"]["dir"]:
+        d = default_out_dir(config_path)
+        out["output"]["dir"] = str(d.with_name(d.name + suffix))
+    return out
+
+
+def summarise(cfg: dict, problem: EyeHandProblem, plan: Plan, info: BuildInfo, arrays: dict) -> tuple[dict, dict]:
+    """summary.json's content (without the figures) and the metrics of the solution."""
     from .analysis.metrics import analyse
 
-    out_dir = Path(cfg["output"]["dir"]) if cfg["output"]["dir"] else default_out_dir(config_path)
-    cfg["output"]["dir"] = str(out_dir)
-    echo(f"eyehand-solve: belief {cfg['belief']}, N = {cfg['horizon']['N']}, tau = {cfg['horizon']['tau']} s, "
-         f"solver {cfg['solver']['name']}")
-    problem, info = build(cfg, echo)
-    result, extra = solve_plan(cfg, problem, echo)
-    arrays = solution_arrays(problem, result)
-    arrays["obstacle_size"] = np.float64(2 * cfg["scene"]["obstacle_size"])  # drawn side of a square
-    summary = base_summary(cfg, problem, result, info)
-    summary.update(extra)
+    summary = base_summary(cfg, problem, plan.result, info)
+    summary.update(plan.extra)
     metrics = analyse(arrays)
     for key in ("fixations", "fixation_order", "gaze_lead_s", "gates_passed", "terminal_error",
                 "min_obstacle_distance", "max_hand_step", "saccades", "pursuit_fraction",
                 "hand_speed_between_obstacles"):
         summary[key] = metrics.get(key)
+    return summary, metrics
+
+
+def run_solve(cfg: dict, config_path: str | None, echo=log) -> RunOutput:
+    """build -> solve_plan -> summarise -> figures -> write_run, into cfg's output.dir (a fresh
+    runs/ directory when null); `cfg` itself is not changed."""
+    cfg = with_output_dir(cfg, config_path)
+    out_dir = Path(cfg["output"]["dir"])
+    echo(f"eyehand-solve: belief {cfg['belief']}, N = {cfg['horizon']['N']}, tau = {cfg['horizon']['tau']} s, "
+         f"solver {cfg['solver']['name']}")
+    problem, info = build(cfg, echo)
+    plan = solve_plan(cfg, problem, echo)
+    result = plan.result
+    arrays = solution_arrays(problem, result)
+    arrays["obstacle_size"] = np.float64(2 * cfg["scene"]["obstacle_size"])  # drawn side of a square
+    summary, metrics = summarise(cfg, problem, plan, info, arrays)
     if cfg["output"]["figures"]:
         summary["figures"] = write_figures(out_dir, cfg, arrays, metrics, result, echo)
     write_run(out_dir, cfg, arrays, summary)
@@ -319,44 +351,30 @@ def run_compare(cfg: dict, config_path: str | None, solvers=("ipopt",), cold: bo
     as multipliers; 4. each NLP solver warm started at the DDP solution with those multipliers (the
     polish).  The verdict `agree` compares DDP with the polished solution of the first solver (and
     requires every polished solver to agree); cold solves are reported beside it, and a different
-    local minimum is said plainly with both costs.
+    local minimum is said plainly with both costs.  `cfg` itself is not changed.
     """
-    from .search import build_starts
-    from .solvers.compare import compare_solutions, format_comparison
-    from .solvers.nlp import solve_nlp
-
-    if cfg["output"]["dir"]:
-        out_dir = Path(cfg["output"]["dir"])
-    else:
-        out_dir = default_out_dir(config_path)
-        out_dir = out_dir.with_name(out_dir.name + "-compare")
-    cfg["output"]["dir"] = str(out_dir)
+    cfg = with_output_dir(cfg, config_path, "-compare")
     cfg["solver"]["name"] = "ddp"
+    out_dir = Path(cfg["output"]["dir"])
     echo(f"eyehand-compare: belief {cfg['belief']}, N = {cfg['horizon']['N']}, tau = {cfg['horizon']['tau']} s, "
          f"DDP against {', '.join(solvers)}")
     problem, info = build(cfg, echo)
-    ddp, extra = solve_plan(cfg, problem, echo)
-    if "best_start" in extra:
-        U0 = build_starts(problem, cfg["search"])[extra["best_start"]["index"]].U0
-        start_name = extra["best_start"]["name"]
-    else:
-        from .guesses import plain_guess
-
-        U0, start_name = plain_guess(problem.scene, problem.N, problem.params.tau), "plain"
-    opts = nlp_options(cfg)
+    plan = solve_plan(cfg, problem, echo)
+    ddp, U0, start_name = plan.result, plan.start.U0, plan.start.name
     tol = dict(cfg["compare"])
     reports = {}
     for solver in solvers:
         entry = {}
+        nlp = nlp_solver(cfg, problem, solver, warm_start=not cold)
         if cold:
             echo(f"{solver}: cold start from the same initial guess as DDP ({start_name}) ...")
-            res = solve_nlp(problem.ocp, None, U0, solver=solver, options=opts)
+            res = nlp.solve(U0)
             echo(f"{solver}: cold {res.status}, cost {res.cost:.9g}, {res.iterations} iterations, {res.wall_time_s:.1f} s")
             rep = compare_solutions(problem.ocp, ddp, res, tol)
             entry["cold_start"] = {k: rep.get(k) for k in ("nlp", "cost_rel_diff", "max_abs_du", "max_abs_dx", "agree", "note")}
             echo(f"{solver}: cold start: {rep.get('note')}")
         echo(f"{solver}: polish, warm started at the DDP solution with its costates as multipliers ...")
-        polish = solve_nlp(problem.ocp, ddp.X, ddp.U, solver=solver, costates_init=ddp.costates, options=opts)
+        polish = nlp.solve(ddp.U, ddp.X, costates_init=ddp.costates)
         rep = compare_solutions(problem.ocp, ddp, polish, tol)
         entry.update(rep)
         reports[solver] = entry

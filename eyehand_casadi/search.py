@@ -11,15 +11,15 @@ from __future__ import annotations
 import itertools
 import multiprocessing as mp
 import os
+import pickle
+import queue
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from .guesses import ORDER_TOKENS, gate_midpoints, hand_paths, plain_guess, scheduled_guess
-from .model import layout
 from .problem import EyeHandProblem
 from .solvers.result import SolverResult
 
@@ -88,45 +88,85 @@ def build_starts(problem: EyeHandProblem, search_cfg: dict) -> list[Start]:
     return list(unique.values())
 
 
-# The worker processes are forked from the parent and inherit these (CasADi functions loaded from
-# a compiled library cannot be pickled, so they are not sent).
-_WORKER_SOLVE: Callable[[np.ndarray], SolverResult] | None = None
-
-
-def _run_start(i_U0):
-    i, U0 = i_U0
+def _timed_solve(solve: Callable[[np.ndarray], SolverResult], U0: np.ndarray) -> SolverResult:
     t0 = time.perf_counter()
-    res = _WORKER_SOLVE(U0)
+    res = solve(U0)
     res.wall_time_s = time.perf_counter() - t0
-    return i, res
+    return res
+
+
+def _worker(solve, jobs, results):
+    """A forked worker: solves the jobs (i, U0) until None, putting (i, result, error) back.
+
+    `solve` reaches the worker as an argument of the forked process (inherited, never pickled:
+    CasADi functions loaded from a compiled library cannot be pickled), so nothing is kept at
+    module level."""
+    for i, U0 in iter(jobs.get, None):
+        try:
+            results.put((i, _timed_solve(solve, U0), None))
+        except Exception as e:  # sent back and raised in the parent
+            try:
+                pickle.dumps(e)
+            except Exception:
+                e = RuntimeError(f"{type(e).__name__}: {e}")
+            results.put((i, None, e))
+
+
+def _solve_forked(solve, jobs: list, workers: int, on_result: Callable[[int, SolverResult], None]) -> None:
+    """Solve `jobs` on `workers` forked processes; on_result(i, result) in the order of i."""
+    ctx = mp.get_context("fork")
+    job_queue, result_queue = ctx.Queue(), ctx.Queue()
+    procs = [ctx.Process(target=_worker, args=(solve, job_queue, result_queue), daemon=True) for _ in range(workers)]
+    for p in procs:
+        p.start()
+    for job in jobs:
+        job_queue.put(job)
+    for _ in procs:
+        job_queue.put(None)
+    done: dict[int, SolverResult] = {}
+    next_report = 0
+    try:
+        while len(done) < len(jobs):
+            try:
+                i, res, err = result_queue.get(timeout=1.0)
+            except queue.Empty:
+                dead = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
+                if dead:
+                    raise RuntimeError(f"a search worker died (exit code {dead[0]})")
+                continue
+            if err is not None:
+                raise err
+            done[i] = res
+            while next_report in done:
+                on_result(next_report, done[next_report])
+                next_report += 1
+    finally:
+        for p in procs:
+            if p.is_alive() and len(done) < len(jobs):
+                p.terminate()
+            p.join()
 
 
 def run_search(starts: list[Start], solve: Callable[[np.ndarray], SolverResult], workers: int = 0,
                echo=print) -> tuple[int, list[SolverResult]]:
-    """Solve every start (in parallel on `workers` processes, 0 = all cores); index of the best:
-    the cheapest converged start, or the cheapest of all when none converged."""
-    global _WORKER_SOLVE
+    """Solve every start (in parallel on `workers` processes, 0 = all cores) with `solve`, e.g. a
+    solver object's bound `solve` method; index of the best: the cheapest converged start, or the
+    cheapest of all when none converged."""
     n = len(starts)
     workers = min(n, workers or os.cpu_count() or 1)
     results: list[SolverResult | None] = [None] * n
-    _WORKER_SOLVE = solve
 
     def report(i, res):
+        results[i] = res
         echo(f"  start {i + 1:2d}/{n} {starts[i].name:58s} cost {res.cost:.6g}  {res.status:18s} "
              f"{res.iterations:4d} it  {res.wall_time_s:6.2f} s")
 
     jobs = [(i, s.U0) for i, s in enumerate(starts)]
     if workers <= 1 or "fork" not in mp.get_all_start_methods():
-        for job in jobs:
-            i, res = _run_start(job)
-            results[i] = res
-            report(i, res)
+        for i, U0 in jobs:
+            report(i, _timed_solve(solve, U0))
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
-            for i, res in pool.map(_run_start, jobs):
-                results[i] = res
-                report(i, res)
-    _WORKER_SOLVE = None
+        _solve_forked(solve, jobs, workers, report)
     # A converged start beats an unconverged one whatever their costs: only a converged plan is a
     # (certified) local optimum; among equals, the lowest cost wins.
     best = min(range(n), key=lambda i: (not np.isfinite(results[i].cost), not results[i].converged, results[i].cost))
@@ -137,9 +177,8 @@ def starts_summary(starts: list[Start], results: list[SolverResult]) -> list[dic
     return [
         {"name": s.name, "schedule": [{"time_s": t, "element": lab} for t, lab in s.schedule],
          "cost": r.cost, "status": r.status, "iterations": r.iterations, "solve_time_s": r.wall_time_s,
-         "certificate_min_eig_quu": r.info.get("certificate_min_eig_quu")}
+         "certificate_min_eig_quu": r.info.get("certificate_min_eig_quu"),
+         "certificate_margin": r.info.get("certificate_margin")}
         for s, r in zip(starts, results)
     ]
 
-
-assert layout.NU == 6

@@ -12,14 +12,14 @@ What is measured (all wall times; medians over repeats, the samples are in the J
 
 * one-off costs, apart from any solve: building the symbolic model, generating and compiling the
   problem's derivative library (pipeline.build), the compiled DDP / iLQR iterations
-  (ddp_compiled.compiled_iteration), and constructing the Ipopt / fatrop solvers.  With a warm
+  (built by ddp.DDPSolver), and constructing the Ipopt / fatrop solvers.  With a warm
   cache the compile times are 0 (`cached`); --fresh-cache compiles everything in a new temporary
   cache so that they are measured.
 * the search: all starts of the config's `search` section solved by DDP on `search.workers`
   processes (0: all cores), as eyehand-solve does; its best start is "the best start".
 * from the best start (or --start INDEX; the same U0 for every solver): DDP (compiled), DDP with
   the numpy reference backend, iLQR (compiled), and cold Ipopt and fatrop on the multiple-shooting
-  NLP (pipeline.nlp_options of the config): wall time, iterations, final cost, status, time per
+  NLP (pipeline.nlp_solver of the config): wall time, iterations, final cost, status, time per
   iteration, and the time as a ratio to DDP's.
 * the floor: one batched evaluation of all generated derivatives along the trajectory
   (stage_derivatives_map + lagrangian_hessian_map + terminal_derivatives of the problem's
@@ -45,6 +45,7 @@ are medians of repeats and the JSON records the load average.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -60,10 +61,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from eyehand_casadi import config as config_mod  # noqa: E402
-from eyehand_casadi.pipeline import build, ddp_options, nlp_options  # noqa: E402
+from eyehand_casadi.pipeline import build, codegen_options, ddp_backend, ddp_options, nlp_solver  # noqa: E402
 from eyehand_casadi.search import build_starts, run_search  # noqa: E402
-from eyehand_casadi.solvers import ddp_compiled  # noqa: E402
-from eyehand_casadi.solvers.ddp import solve_ddp  # noqa: E402
+from eyehand_casadi.solvers.ddp import DDPSolver  # noqa: E402
 
 TARGETS = {
     "ddp_per_iteration_over_floor": ("<=", 3.0),
@@ -142,19 +142,16 @@ def make_cfg(args, extra: list[str]) -> dict:
 
 
 def prepare(cfg: dict, methods=("ddp", "ilqr")) -> tuple:
-    """Problem (pipeline.build), its build info, and the compiled DDP and iLQR iterations built
-    with the config's codegen settings (before any fork, so the search's workers inherit them)."""
+    """Problem (pipeline.build), its build info, the DDP and iLQR solvers of the config (their
+    compiled iterations built with the config's codegen settings, before any fork, so the
+    search's workers inherit them) and those compiled iterations (None where none is built)."""
     problem, info = build(cfg, quiet)
-    cg = cfg["codegen"]
-    iters = {}
+    ddp_solvers, iters = {}, {}
     for method in methods:
-        it = None
-        if cg["enabled"]:
-            it = ddp_compiled.compiled_iteration(problem.ocp, method, cfg["solver"]["regularization"],
-                                                 compiler=cg["compiler"], flags=cg["flags"],
-                                                 cache_dir=cg["cache_dir"], log=quiet)
-        iters[method] = it
-    return problem, info, iters
+        ddp_solvers[method] = DDPSolver(problem.ocp, ddp_options(cfg, method), ddp_backend(cfg), codegen_options(cfg),
+                                        log=quiet)
+        iters[method] = ddp_solvers[method].engine.compiled if ddp_solvers[method].backend == "compiled" else None
+    return problem, info, ddp_solvers, iters
 
 
 def summary(res, wall_samples) -> dict:
@@ -164,13 +161,13 @@ def summary(res, wall_samples) -> dict:
             "status": res.status, "time_per_iteration_s": wall / its if its > 0 else None}
 
 
-def run_ddp(problem, U0, opts, repeats, floor=None):
-    """DDP solves from U0; with `floor` (a function measuring the floor), the floor is measured
+def run_ddp(solver, U0, repeats, floor=None):
+    """DDP solves from U0 by a DDPSolver; with `floor` (a function measuring the floor), the floor is measured
     right after every solve so that each solve's ratio is taken under the same load."""
     samples, floors, res = [], [], None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        res = solve_ddp(problem.ocp, U0=U0, options=opts)
+        res = solver.solve(U0)
         samples.append(time.perf_counter() - t0)
         if floor is not None:
             floors.append(floor())
@@ -189,16 +186,14 @@ def run_ddp(problem, U0, opts, repeats, floor=None):
     return out, res
 
 
-def run_nlp(problem, U0, solver, opts, repeats):
-    from eyehand_casadi.solvers.nlp import build_nlp
-
+def run_nlp(cfg, problem, U0, solver, repeats):
     t0 = time.perf_counter()
-    nlp = build_nlp(problem.ocp, solver, opts)
+    nlp = nlp_solver(cfg, problem, solver)
     build_s = time.perf_counter() - t0
     samples, res = [], None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        res = nlp.solve(None, U0)
+        res = nlp.solve(U0)
         samples.append(time.perf_counter() - t0)
     out = summary(res, samples)
     out["build_s"] = build_s
@@ -280,14 +275,14 @@ def scaling(args, base_sets, beliefs, Ns, scale_tau, horizon_s, max_iter_full, f
                 sets.append("codegen.enabled=false")
             cfg = make_cfg(args, sets)
             t0 = time.perf_counter()
-            problem, info, iters = prepare(cfg, ("ddp",))
+            problem, info, ddp_solvers, iters = prepare(cfg, ("ddp",))
             one_off = time.perf_counter() - t0
             starts = build_starts(problem, cfg["search"])
             start = starts[1] if len(starts) > 1 else starts[0]
-            opts = ddp_options(cfg, 0, quiet)
+            solver = ddp_solvers["ddp"]
             if full:
-                opts.max_iterations = max_iter_full
-            out, res = run_ddp(problem, start.U0, opts, 1)
+                solver.options = dataclasses.replace(solver.options, max_iterations=max_iter_full)
+            out, res = run_ddp(solver, start.U0, 1)
             rows.append({"belief": belief, "N": N, "tau": cfg["horizon"]["tau"], "nx": problem.ocp.nx,
                          "start": start.name, "backend": out["backend"], "iterations": out["iterations"],
                          "status": out["status"], "cost": out["cost"], "total_s": out["wall_time_s"],
@@ -365,7 +360,7 @@ def main(argv=None) -> int:
         cfg["nlp"]["max_iter"] = 100
     cfg["solver"]["verbose"] = 0
     t0 = time.perf_counter()
-    problem, info, iters = prepare(cfg)
+    problem, info, ddp_solvers, iters = prepare(cfg)
     one_off = {"total_s": time.perf_counter() - t0, "model_build_s": info.model_time_s,
                "codegen_build_s": info.build_time_s, "codegen_cached": info.cached, "codegen_compiled": info.compiled,
                "codegen_flags": info.flags, "codegen_load_s": info.load_time_s}
@@ -388,10 +383,9 @@ def main(argv=None) -> int:
     starts = build_starts(problem, cfg["search"])
     workers = cfg["search"]["workers"]
     search_samples, best, results = [], None, None
-    ddp_solve = lambda U0: solve_ddp(ocp, U0=U0, options=ddp_options(cfg, 0, quiet))  # noqa: E731
     for _ in range(args.search_repeats):
         t0 = time.perf_counter()
-        best, results = run_search(starts, ddp_solve, workers, quiet)
+        best, results = run_search(starts, ddp_solvers["ddp"].solve, workers, quiet)
         search_samples.append(time.perf_counter() - t0)
     report["search"] = {"total_s": median(search_samples), "samples_s": search_samples, "n_starts": len(starts),
                         "workers": min(len(starts), workers or os.cpu_count() or 1),
@@ -414,19 +408,18 @@ def main(argv=None) -> int:
     floor_fn = floor_function(problem, X0, U0)
     floor_reps = max(5, 3 * args.repeats)
     for name, kw in rows:
-        opts = ddp_options(cfg, 0, quiet, method=kw["method"])
-        opts.backend = kw.get("backend", "compiled")
+        solver = ddp_solvers[kw["method"]] if "backend" not in kw else \
+            DDPSolver(ocp, ddp_options(cfg, kw["method"]), kw["backend"])
         reps = args.repeats if name != "ddp-numpy" else max(1, min(args.repeats, 3))
-        out, res = run_ddp(problem, U0, opts, reps, lambda: time_calls(floor_fn, floor_reps))
+        out, res = run_ddp(solver, U0, reps, lambda: time_calls(floor_fn, floor_reps))
         solvers[name] = out
         if name == "ddp":
             ddp_res = res
         print(f"  {name:10s} done: {out['wall_time_s']:.3f} s", flush=True)
     if not args.skip_nlp:
-        nopts = nlp_options(cfg)
         for name in ("ipopt", "fatrop"):
             try:
-                out, _ = run_nlp(problem, U0, name, nopts, args.nlp_repeats)
+                out, _ = run_nlp(cfg, problem, U0, name, args.nlp_repeats)
             except Exception as e:  # a missing plugin must not lose the other figures
                 out = {"wall_time_s": None, "wall_time_samples_s": [], "iterations": None, "cost": None,
                        "status": f"error: {e}", "time_per_iteration_s": None, "build_s": None}

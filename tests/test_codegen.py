@@ -122,15 +122,17 @@ def test_missing_compiler_falls_back_and_still_evaluates(default_cfg, tmp_path):
 def test_pipeline_reports_cached_build(default_cfg, tmp_path):
     import copy
 
-    from eyehand_casadi.pipeline import build
+    from eyehand_casadi.pipeline import build, ddp_solver
 
     cfg = copy.deepcopy(default_cfg)
     cfg["codegen"]["cache_dir"] = str(tmp_path)
     cfg["horizon"]["N"] = 10
     lines = []
-    _, info1 = build(cfg, lines.append)
+    problem1, info1 = build(cfg, lines.append)
+    ddp_solver(cfg, problem1, echo=lines.append)
     cfg["horizon"]["N"] = 30  # the compiled per-stage library does not depend on N
-    _, info2 = build(cfg, lines.append)
+    problem2, info2 = build(cfg, lines.append)
+    ddp_solver(cfg, problem2, echo=lines.append)
     assert not info1.cached and info2.cached
     codegen_lines = [m for m in lines if m.startswith("code generation:")]
     assert "fresh build" in codegen_lines[0] and "cached library" in codegen_lines[1]

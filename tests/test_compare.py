@@ -56,10 +56,10 @@ def test_verdict_is_false_for_a_different_local_minimum(coarse_cfg):
     cfg = copy.deepcopy(coarse_cfg)
     problem, _ = build(cfg, lambda m: None)
     plain = solve_ddp(problem.ocp, U0=plain_guess(problem.scene, problem.N, problem.params.tau),
-                      options=ddp_options(cfg, 0))
+                      options=ddp_options(cfg))
     from eyehand_casadi.search import build_starts
 
-    saccadic = solve_ddp(problem.ocp, U0=build_starts(problem, cfg["search"])[1].U0, options=ddp_options(cfg, 0))
+    saccadic = solve_ddp(problem.ocp, U0=build_starts(problem, cfg["search"])[1].U0, options=ddp_options(cfg))
     rep = compare_solutions(problem.ocp, saccadic, plain, cfg["compare"])
     assert not rep["agree"]
     assert any("cost" in r for r in rep["reasons"])

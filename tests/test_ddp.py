@@ -24,6 +24,7 @@ from eyehand_casadi.solvers.ddp import (
     solve_ddp,
 )
 
+from eyehand_casadi.solvers.callbacks import IterationTable, replay
 from problems import nonconvex_problem
 
 METHODS = ("ddp", "ilqr")
@@ -346,7 +347,7 @@ def test_forward_pass_matches_per_stage_rollout():
 @pytest.fixture(scope="module")
 def pendulum_runs():
     prob = pendulum()
-    opts = dict(tol_cost=1e-15, tol_grad=1e-12, tol=1e-16)
+    opts = dict(tol_cost=1e-15, tol_grad=1e-12, tol_expected=1e-16)
     return prob, {m: solve_ddp(prob, options=DDPOptions(method=m, **opts)) for m in METHODS}
 
 
@@ -550,7 +551,7 @@ def test_max_iterations_status(method):
 def test_iteration_table_log_and_timings():
     prob = pendulum()
     lines = []
-    res = solve_ddp(prob, options=DDPOptions(verbose=1, print_fn=lines.append))
+    res = solve_ddp(prob, callbacks=(IterationTable(lines.append),))
     header = [ln for ln in lines if ln.lstrip().startswith("iter")]
     assert header and all(name in header[0] for name in ("cost", "expected", "actual", "alpha", "lambda", "grad", "time"))
     rows = [ln for ln in lines if ln[:5].strip().isdigit()]
@@ -565,6 +566,10 @@ def test_iteration_table_log_and_timings():
     for key in ("derivatives", "backward_pass", "forward_pass", "total"):
         assert t[key] >= 0.0
     assert t["derivatives"] + t["backward_pass"] + t["forward_pass"] <= t["total"]
-    silent = []
-    solve_ddp(prob, options=DDPOptions(verbose=0, print_fn=silent.append))
-    assert silent == []
+    # Replaying the saved log through the same callback gives the live table's rows.
+    replayed = []
+    replay(log, res.cost_history, (IterationTable(replayed.append, summary=False),))
+    live_rows = [ln for ln in rows if "no acceptable step" not in ln]
+    replay_rows = [ln for ln in replayed if ln[:5].strip().isdigit()]
+    assert [ln[:-9] for ln in replay_rows[1:]] == [ln[:-9] for ln in live_rows[1:]]  # all but the time column
+    assert replay_rows[0].split()[:2] == live_rows[0].split()[:2]

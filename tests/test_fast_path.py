@@ -1,6 +1,6 @@
 """The compiled DDP iteration (eyehand_casadi.solvers.ddp_compiled) against the numpy reference.
 
-The reference is `ddp.backward_pass` / `ddp.forward_pass` / `solve_ddp(backend="numpy")`; the fast
+The reference is `common.backward_pass` / `ddp.forward_pass` / `solve_ddp(backend="numpy")`; the fast
 path must give the same iterates (to 1e-10) and a SolverResult of the same structure.
 """
 from __future__ import annotations
@@ -19,7 +19,8 @@ from eyehand_casadi.solvers.ddp import (
     backward_pass,
     solve_ddp,
 )
-from eyehand_casadi.solvers.ddp_compiled import compiled_iteration
+from eyehand_casadi.codegen import CodegenOptions
+from eyehand_casadi.solvers.ddp_compiled import build_compiled_iteration
 
 from problems import nonconvex_problem as nonconvex
 
@@ -46,13 +47,13 @@ def eyehand(default_cfg, cache_dir):
     cfg = copy.deepcopy(default_cfg)  # N = 150, tau = 0.02, isotropic: the default problem
     cfg["codegen"]["cache_dir"] = str(cache_dir)
     problem, _ = build(cfg, lambda m: None)
-    cg = cfg["codegen"]
-    for method, reg in (("ddp", "quu"), ("ilqr", "quu"), ("ddp", "vxx")):
-        it = compiled_iteration(problem.ocp, method, reg, compiler=cg["compiler"], flags=cg["flags"],
-                                cache_dir=cg["cache_dir"], log=lambda m: None)
-        assert it is not None, "the compiled iteration could not be built"
+    codegen = CodegenOptions(cache_dir=str(cache_dir))
+    its = {}
+    for method, reg in (("ddp", "quu"), ("ilqr", "quu"), ("ddp", "vxx"), ("ilqr", "vxx")):
+        its[method, reg] = build_compiled_iteration(problem.ocp, method, reg, codegen, log=lambda m: None)
+        assert its[method, reg] is not None, "the compiled iteration could not be built"
     starts = build_starts(problem, cfg["search"])
-    return problem.ocp, starts[1].U0  # a saccadic start
+    return problem.ocp, starts[1].U0, its, codegen  # a saccadic start
 
 
 def _reference_backward(ocp, X, U, mu, method, regularization, **kw):
@@ -65,9 +66,9 @@ def _reference_backward(ocp, X, U, mu, method, regularization, **kw):
 
 @pytest.mark.parametrize("method", ["ddp", "ilqr"])
 def test_backward_pass_equals_reference_incl_failed_factorisations(eyehand, method):
-    ocp, U0 = eyehand
+    ocp, U0, compiled, _ = eyehand
     X, _ = ocp.rollout(U0)
-    its = {reg: compiled_iteration(ocp, method, reg) for reg in ("quu", "vxx")}
+    its = {reg: compiled[method, reg] for reg in ("quu", "vxx")}
     for it in its.values():
         if it is not None:
             close(it.linearize(X, U0), X[1:], 1e-13)  # f along a rollout is the rollout
@@ -88,9 +89,9 @@ def test_backward_pass_equals_reference_incl_failed_factorisations(eyehand, meth
 
 
 def test_rollout_equals_reference(eyehand):
-    ocp, U0 = eyehand
+    ocp, U0, compiled, _ = eyehand
     X, J = ocp.rollout(U0)
-    it = compiled_iteration(ocp, "ddp")
+    it = compiled["ddp", "quu"]
     rng = np.random.default_rng(0)
     k = 1e-3 * rng.normal(size=(ocp.N, ocp.nu))
     K = 1e-2 * rng.normal(size=(ocp.N, ocp.nu, ocp.nx))
@@ -107,10 +108,10 @@ def test_rollout_equals_reference(eyehand):
 
 @pytest.mark.parametrize("method,regularization", [("ddp", "quu"), ("ilqr", "quu"), ("ddp", "vxx")])
 def test_solve_gives_the_same_iterates(eyehand, method, regularization):
-    ocp, U0 = eyehand
+    ocp, U0, compiled, codegen = eyehand
     n = 8
     runs = {be: solve_ddp(ocp, U0=U0, options=DDPOptions(method=method, regularization=regularization,
-                                                          max_iterations=n, backend=be))
+                                                          max_iterations=n), backend=be, codegen=codegen)
             for be in ("compiled", "numpy")}
     fast, ref = runs["compiled"], runs["numpy"]
     assert fast.info["backend"] == "compiled" and ref.info["backend"] == "numpy"
@@ -128,7 +129,7 @@ def test_solve_gives_the_same_iterates(eyehand, method, regularization):
     # Costates, gains and certificate come from the unregularised pass about the final iterate.
     # After 8 iterations that pass is indefinite (least-squares at the failing stages), where a
     # 1e-15 change of X moves V_x by ~1e-7 relative, so they are compared about the same iterate.
-    it = compiled_iteration(ocp, method, regularization)
+    it = compiled[method, regularization]
     it.linearize(ref.X, ref.U)
     a = it.backward(0.0, regularization, compute_min_eig=True, allow_indefinite=True)
     b = _reference_backward(ocp, ref.X, ref.U, 0.0, method, regularization, compute_min_eig=True, allow_indefinite=True)
@@ -186,8 +187,9 @@ CASES = [
 def test_small_problems_whole_solves_agree(case, method, cache_dir):
     _, make, kw = case
     prob = make()
-    assert compiled_iteration(prob, method, "quu", cache_dir=cache_dir, log=lambda m: None) is not None
-    runs = {be: solve_ddp(prob, options=DDPOptions(method=method, backend=be, **kw)) for be in ("compiled", "numpy")}
+    codegen = CodegenOptions(cache_dir=str(cache_dir))
+    runs = {be: solve_ddp(prob, options=DDPOptions(method=method, **kw), backend=be, codegen=codegen)
+            for be in ("compiled", "numpy")}
     fast, ref = runs["compiled"], runs["numpy"]
     assert fast.info["backend"] == "compiled"
     assert fast.status == ref.status and fast.iterations == ref.iterations
@@ -208,10 +210,11 @@ def test_small_problems_whole_solves_agree(case, method, cache_dir):
 
 def test_infeasible_warm_start_agrees(cache_dir):
     prob = cartpole()
-    compiled_iteration(prob, "ddp", "quu", cache_dir=cache_dir, log=lambda m: None)
-    opt = solve_ddp(prob, options=DDPOptions(backend="numpy"))
+    codegen = CodegenOptions(cache_dir=str(cache_dir))
+    opt = solve_ddp(prob, backend="numpy")
     X0 = opt.X + 0.05 * np.random.default_rng(5).normal(size=opt.X.shape)
-    runs = {be: solve_ddp(prob, U0=opt.U, X0=X0, options=DDPOptions(backend=be)) for be in ("compiled", "numpy")}
+    runs = {be: solve_ddp(prob, U0=opt.U, X0=X0, backend=be, codegen=codegen) for be in ("compiled", "numpy")}
+    assert runs["compiled"].info["backend"] == "compiled"
     assert runs["compiled"].info["initial_defect"] == pytest.approx(runs["numpy"].info["initial_defect"], rel=1e-12)
     assert runs["compiled"].iterations == runs["numpy"].iterations
     close(runs["compiled"].U, runs["numpy"].U, 1e-9)
@@ -226,13 +229,13 @@ def test_problem_without_sx_form_falls_back_to_numpy():
     l = ca.Function("l", [x, u], [ca.sumsqr(x) + u[0] ** 2])
     lf = ca.Function("lf", [x], [10 * ca.sumsqr(x - 1)])
     prob = OptimalControlProblem(f, l, lf, np.array([0.0, 0.0]), 8)
-    assert compiled_iteration(prob, "ddp") is None
+    assert build_compiled_iteration(prob, "ddp") is None
     res = solve_ddp(prob)
     assert res.info["backend"] == "numpy" and res.status == "converged"
-    ref = solve_ddp(prob, options=DDPOptions(backend="numpy"))
+    ref = solve_ddp(prob, backend="numpy")
     assert res.cost == ref.cost
 
 
 def test_backend_option_is_validated():
     with pytest.raises(ValueError, match="backend"):
-        solve_ddp(nonconvex(0.5), options=DDPOptions(backend="fortran"))
+        solve_ddp(nonconvex(0.5), backend="fortran")

@@ -15,6 +15,7 @@ import pytest
 
 from eyehand_casadi.ocp import OptimalControlProblem
 from eyehand_casadi.solvers.compare import DEFAULT_TOLERANCES, compare_solutions, format_comparison
+from eyehand_casadi.codegen import CodegenOptions
 from eyehand_casadi.solvers.nlp import NLPOptions, kkt_residuals, solve_nlp
 from eyehand_casadi.solvers.result import SolverResult
 
@@ -125,14 +126,14 @@ def pend():
 
 @pytest.fixture(scope="module")
 def pend_solutions(pend):
-    return {s: solve_nlp(pend, None, None, solver=s) for s in SOLVERS}
+    return {s: solve_nlp(pend, solver=s) for s in SOLVERS}
 
 
 # ------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_lq_matches_riccati(lq, solver):
     X_ref, U_ref, J_ref, Vx_ref = lq.riccati()
-    res = solve_nlp(lq.problem, None, None, solver=solver)
+    res = solve_nlp(lq.problem, solver=solver)
     assert res.converged, res.status
     assert res.info["success"]
     assert abs(res.cost - J_ref) <= 1e-6 * max(1.0, abs(J_ref))
@@ -144,7 +145,7 @@ def test_lq_matches_riccati(lq, solver):
 
 
 def test_fatrop_detects_the_stage_structure(lq):
-    res = solve_nlp(lq.problem, None, None, solver="fatrop")
+    res = solve_nlp(lq.problem, solver="fatrop")
     s = res.info["fatrop_structure"]
     N, nx, nu = lq.N, lq.nx, lq.nu
     assert s["N"] == N
@@ -227,7 +228,7 @@ def test_solver_reported_infeasibilities(pend_solutions):
 def test_warm_start_with_multipliers(pend, pend_solutions):
     cold = pend_solutions["ipopt"]
     assert cold.iterations > 3  # otherwise the warm-start assertion below would say nothing
-    warm = solve_nlp(pend, cold.X, cold.U, solver="ipopt", costates_init=cold.costates)
+    warm = solve_nlp(pend, cold.U, cold.X, solver="ipopt", costates_init=cold.costates)
     assert warm.converged, warm.status
     assert warm.info["warm_start_multipliers"]
     assert warm.iterations <= 3
@@ -235,13 +236,13 @@ def test_warm_start_with_multipliers(pend, pend_solutions):
     assert warm.info["iteration_log"]["inf_du"][0] <= 1e-6
     assert np.max(np.abs(warm.U - cold.U)) <= 1e-8
     # ... which it is not when they are handed over with the wrong sign.
-    wrong = solve_nlp(pend, cold.X, cold.U, solver="ipopt", costates_init=-cold.costates)
+    wrong = solve_nlp(pend, cold.U, cold.X, solver="ipopt", costates_init=-cold.costates)
     assert wrong.info["iteration_log"]["inf_du"][0] > 1e-3
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_expanded_sx_transcription_gives_the_same_solution(pend, pend_solutions, solver):
-    res = solve_nlp(pend, None, None, solver=solver, options=NLPOptions(expand=True))
+    res = solve_nlp(pend, solver=solver, options=NLPOptions(expand=True))
     assert res.info["expand"] and res.converged
     ref = pend_solutions[solver]
     assert np.max(np.abs(res.U - ref.U)) <= 1e-8
@@ -251,7 +252,7 @@ def test_expanded_sx_transcription_gives_the_same_solution(pend, pend_solutions,
 @pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="no C compiler")
 def test_codegen_jit(lq):
     _, U_ref, J_ref, Vx_ref = lq.riccati()
-    res = solve_nlp(lq.problem, None, None, solver="ipopt", options=NLPOptions(codegen=True))
+    res = solve_nlp(lq.problem, solver="ipopt", codegen=CodegenOptions())
     assert res.info["codegen"]
     assert res.converged
     assert abs(res.cost - J_ref) <= 1e-6 * max(1.0, abs(J_ref))
@@ -275,7 +276,7 @@ def test_compiled_externals_without_derivatives(tmp_path, pend_solutions):
     assert prob.functions["f"].is_a("External")
     ref = pend_solutions["ipopt"]
     for solver in SOLVERS:
-        res = solve_nlp(prob, None, None, solver=solver)
+        res = solve_nlp(prob, solver=solver)
         assert res.converged, res.status
         assert res.info["model_functions"].startswith("problem.f/l/lf")
         assert np.max(np.abs(res.U - ref.U)) <= 1e-8
@@ -346,10 +347,10 @@ def test_compare_without_costates_skips_kkt(pend, pend_solutions):
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_verbose_prints_solver_table_silent_otherwise(capfd, solver):
     prob = pendulum(N=5, name="pendulum_verbose")
-    solve_nlp(prob, None, None, solver=solver)
+    solve_nlp(prob, solver=solver)
     out = capfd.readouterr()
     assert out.out.strip() == "" and out.err.strip() == ""
-    solve_nlp(prob, None, None, solver=solver, options=NLPOptions(verbose=True))
+    solve_nlp(prob, solver=solver, options=NLPOptions(verbose=True))
     out = capfd.readouterr().out
     assert "iter" in out and "objective" in out and "inf_pr" in out
 
@@ -363,8 +364,8 @@ def test_compare_reports_different_local_minima():
     l = ca.Function("l", [x, u], [0.5 * dt * 0.1 * u[0] ** 2])
     lf = ca.Function("lf", [x], [10.0 * (x[0] ** 2 - 1.0) ** 2 + x[1] ** 2])
     prob = OptimalControlProblem(f, l, lf, np.array([0.1, 0.0]), 15, name="double_well")
-    right = solve_nlp(prob, None, np.full((15, 1), 1.0))
-    left = solve_nlp(prob, None, np.full((15, 1), -1.0))
+    right = solve_nlp(prob, np.full((15, 1), 1.0))
+    left = solve_nlp(prob, np.full((15, 1), -1.0))
     assert right.converged and left.converged
     assert right.X[-1, 0] > 0.5 and left.X[-1, 0] < -0.5
     report = compare_solutions(prob, right, left)

@@ -21,7 +21,7 @@ def coarse_cfg(default_cfg, cache_dir):
 @pytest.fixture(scope="module")
 def solved(coarse_cfg):
     problem, _ = build(coarse_cfg, lambda m: None)
-    result, extra = solve_plan(coarse_cfg, problem, lambda m: None)
+    result, extra, _ = solve_plan(coarse_cfg, problem, lambda m: None)
     return problem, result, extra
 
 

@@ -78,22 +78,16 @@ prior:                       # initial belief variances (per coordinate)
 
 solver:
   name: ddp                  # ddp | ilqr | ipopt | fatrop
-  max_iterations: 300
-  tol_expected: 1.0e-16      # expected decrease of a full step (cost units). At 1e-13 DDP stopped one Newton step short of the
-                             # optimum (NLP KKT dual residual 4.6e-5 at tau 0.04); at 1e-16 it takes that step (7.6e-10)
-  tol_cost: 1.0e-10          # relative cost change
-  tol_grad: 1.0e-10          # normalised feed-forward size. 1e-6 stopped DDP with a KKT dual residual of 1e-2 (the terminal
-                             # weight makes Q_uu ~1e3 near the end, so a tiny feed-forward still means a sizeable gradient)
-  regularization: quu        # quu | vxx (Levenberg-Marquardt)
   backend: compiled          # compiled: the whole DDP iteration in generated C (README, Benchmarks) | numpy: the readable reference
   verbose: 1                 # 0 silent, 1 iteration table, 2 more
+  # Numerics, with their defaults and meaning in DDPOptions (eyehand_casadi/solvers/common.py), same names:
+  # max_iterations, tol_expected, tol_cost, tol_grad, regularization (quu | vxx)
 
 nlp:                         # the multiple-shooting NLP (--solver ipopt|fatrop, eyehand-compare)
-  max_iter: 1000             # cold Ipopt needs ~800 iterations in the saccadic basin (README, solver notes)
-  tol: 1.0e-9
   codegen: false             # JIT-compile the NLP's functions to C (3-5 s compile, ~3x faster iterations)
   warm_start: null           # a solution.npz to start from (its controls, states and costates as multipliers)
-  verbose: false             # print the solver's own iteration table
+  # Numerics, with their defaults in NLPOptions (eyehand_casadi/solvers/nlp.py), same names: max_iter, tol,
+  # verbose (print the solver's own iteration table)
 
 compare:                     # eyehand-compare: tolerances of the verdict `agree`
   cost_rel: 1.0e-6           # |J_ddp - J_nlp| / max(1, |J_ddp|)
@@ -115,14 +109,8 @@ search:                      # outer search over gaze schedules (local solvers k
   min_dwell_s: 0.2           # at least this long between two jumps of a guess
   workers: 0                 # processes; 0: all cores
 
-codegen:
-  enabled: true              # generate C for the derivatives, compile and load it back
-  compiler: cc
-  flags: "-O2"               # measured (README, scripts/codegen_flags.py): -O2 evaluates 1.5x faster than -O1 for about the same compile time
-  compile_full: false        # belief full: its generated file is 31 MB, 2.3-3 min to compile at -O0 (over 15 min at -O1), and the
-                             # -O0 library evaluates slower than CasADi's virtual machine (51 against 21 ms a stage): not compiled
-  flags_full: "-O0"          # flags for the full belief when compile_full is true
-  cache_dir: null            # null: $XDG_CACHE_HOME/eyehand-casadi or ~/.cache/eyehand-casadi
+# codegen: generated C for the derivatives and the DDP iteration, with its defaults and meaning in CodegenOptions
+# (eyehand_casadi/codegen.py), same names: enabled, compiler, flags, compile_full, flags_full, cache_dir
 
 output:
   dir: null                  # null: runs/<config name>-<timestamp>

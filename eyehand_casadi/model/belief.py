@@ -214,6 +214,7 @@ class FullBelief(BeliefRepresentation):
 
 
 REPRESENTATIONS = {cls.name: cls for cls in (FullBelief, DiagonalBelief, IsotropicBelief)}
+BELIEFS = tuple(cls.name for cls in (IsotropicBelief, DiagonalBelief, FullBelief))  # the choice list
 
 
 def make_representation(name: str) -> BeliefRepresentation:

@@ -1,5 +1,8 @@
 """The model's parameters, in one place, with the units they are meant in.
 
+Every value comes from the packaged config (eyehand_casadi/data/default.yaml, overridden by the
+user's): the dataclasses have no defaults, so there is one home per value.
+
 Units: positions in scene widths (the scene is about the unit square), time in seconds.
 Noise parameters are rates, so that plans do not depend on the time step tau (MODEL.md):
 - process noise: sigma_h, sigma_c are standard deviations per sqrt(second); one step of length
@@ -10,9 +13,14 @@ Noise parameters are rates, so that plans do not depend on the time step tau (MO
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
+
+# Choice lists of the model's options, defined once (the config schema imports them).
+LATENCY_MODELS = ("paper", "gaussian")
+LATENCY_NORMS = ("paper", "shifted")
+PROPRIOCEPTIVE_CAPS = ("fusion", "none")
 
 
 @dataclass(frozen=True)
@@ -20,33 +28,33 @@ class ModelParameters:
     # Time step (s).
     tau: float
     # Eq. 5: latency k' = tau + k / (1 + alpha_k |a_e|) ("paper"), or the smooth "gaussian" reset.
-    latency_model: str = "paper"
-    latency_speed: float = 1.0      # gaussian: eye speed (scene widths/s) at which k is reset
-    alpha_k: float = 1000.0
-    norm_eps: float = 1e-5          # smooth |a_e| = sqrt(a.a + eps^2)
-    latency_norm: str = "shifted"   # "paper": sqrt(a.a+eps^2); "shifted": that minus eps (0 at rest)
+    latency_model: str
+    latency_speed: float  # gaussian: eye speed (scene widths/s) at which k is reset
+    alpha_k: float
+    norm_eps: float  # smooth |a_e| = sqrt(a.a + eps^2)
+    latency_norm: str  # "paper": sqrt(a.a+eps^2); "shifted": that minus eps (0 at rest)
     # Process noise (std per sqrt(s)).
-    sigma_h: float = 0.02
-    sigma_c: float = 0.01
+    sigma_h: float
+    sigma_c: float
     # Eq. 6: foveation.
-    sigma_o: float = 0.004
-    eta: float = 0.035
-    l_d: float = 0.005
-    distance_eps: float = 1e-4      # smooth |s_* - s_e|
+    sigma_o: float
+    eta: float
+    l_d: float
+    distance_eps: float  # smooth |s_* - s_e|
     # Eq. 7: post-saccadic perceptual delay.
-    delay_amplitude: float = 0.004
-    mu: float = 0.150
-    l_k: float = 0.030
+    delay_amplitude: float
+    mu: float
+    l_k: float
     # Proprioception and how it caps vision for the hands (eq. 8, read as a cap, MODEL.md).
-    sigma_p: float = 0.0005
-    proprioceptive_cap: str = "fusion"  # "fusion": 1/(1/sigma_p + 1/v); "none": vision only
+    sigma_p: float
+    proprioceptive_cap: str  # "fusion": 1/(1/sigma_p + 1/v); "none": vision only
     # Costs (eq. 9 and the terminal cost), see costs.py for the tau scaling.
-    action_weight: float = 1.0
-    eye_action_weight: float = 0.01
-    obstacle_weight: float = 0.05
-    obstacle_variance: float = 4e-4   # fixed obstacle-size variance added to the density
-    obstacle_substeps: int = 2
-    target_weight: float = 100.0
+    action_weight: float
+    eye_action_weight: float
+    obstacle_weight: float
+    obstacle_variance: float  # fixed obstacle-size variance added to the density
+    obstacle_substeps: int
+    target_weight: float
 
     def action_weights(self) -> np.ndarray:
         """Diagonal of M in eq. 9: hands 1, eye 0.01 (paper), times the action weight."""
@@ -63,11 +71,10 @@ class Scene:
     gaze_start: tuple[float, float]
     target: tuple[float, float]
     obstacles: tuple[tuple[float, float], ...]  # 4: left gate (1, 2), right gate (3, 4)
-    k0: float = 1.0
-    prior_hand_variance: float = 1e-5
-    prior_target_variance: float = 1e-3
-    prior_obstacle_variance: float = 1e-3
-    extra: dict = field(default_factory=dict)
+    k0: float
+    prior_hand_variance: float
+    prior_target_variance: float
+    prior_obstacle_variance: float
 
     def initial_mean(self) -> np.ndarray:
         """The 17-vector of the prior mean, in layout.STATE_NAMES order."""

@@ -1,6 +1,6 @@
 """The DDP/iLQR iteration compiled: linearisation, backward recursion and rollout in C.
 
-`eyehand_casadi.solvers.ddp` holds the readable numpy implementation (`backward_pass`, a
+`eyehand_casadi.solvers.common` holds the readable numpy implementation (`backward_pass`, a
 per-stage Python loop), the reference this module is tested against.  Its cost is Python's
 per-stage overhead, not arithmetic (nx = 24, nu = 6: ~50-85 us per stage in Python against a few
 microseconds of arithmetic).  Here one iteration is three calls into C:
@@ -11,7 +11,7 @@ microseconds of arithmetic).  Here one iteration is three calls into C:
   the nonzeros of the linear map T with  tril(h_zz(lam)) = tril(l_zz) + T lam,  the second
   derivatives of f that the sweep contracts with its own V'_x (exact DDP, no per-stage Hessian
   call inside the recursion).  Also f(x_k, u_k) (for the defect of an infeasible start).
-* `sweep_step` (kernel per stage): one step of the recursion of `ddp.backward_pass` with the
+* `sweep_step` (kernel per stage): one step of the recursion of `common.backward_pass` with the
   regularisation mu as an input (one kernel per regularisation: Quu + mu I, or Quu + mu fu^T fu
   and Qux + mu fu^T fx), an unrolled Cholesky factorisation of the regularised Quu, and a flag
   per stage when a pivot is not > 0 (NaN included).  The value update is Tassa's (the
@@ -50,9 +50,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..codegen import compile_functions, compiler_identity, default_cache_dir, sha256_file
-from .cache import problem_cache
-from .ddp import METHODS, BackwardPass, LagrangianHessian, backward_pass
+from ..codegen import CodegenOptions, compile_functions, compiler_identity, default_cache_dir, sha256_file
+from .common import METHODS, REGULARIZATIONS, BackwardPass, LagrangianHessian, backward_pass
 
 KERNELS = ("linearize", "sweep_step", "terminal", "rollout_step")
 
@@ -161,8 +160,8 @@ def iteration_kernels(problem, method: str = "ddp", regularization: str = "quu",
     fold_constants: entries of the data that are constants of the model (e.g. the unit entries of
         f_x, a constant l_uu) are built into the sweep kernel instead of read from the data.
     """
-    if regularization not in ("quu", "vxx"):
-        raise ValueError(f"regularization must be 'quu' or 'vxx', got {regularization!r}")
+    if regularization not in REGULARIZATIONS:
+        raise ValueError(f"regularization must be one of {REGULARIZATIONS}, got {regularization!r}")
     if value_update is None:
         value_update = "reduced" if regularization == "quu" else "tassa"
     if value_update == "reduced" and regularization != "quu":
@@ -174,10 +173,16 @@ def iteration_kernels(problem, method: str = "ddp", regularization: str = "quu",
         return None
     f, l, lf = sx
     nx, nu = problem.nx, problem.nu
-    nz = nx + nu
-    kern = {}
+    kern, lay, data = _linearize_kernel(f, l, nx, nu, method)
+    kern["sweep_step"] = _sweep_kernel(lay, data, regularization, value_update, fold_constants)
+    kern["terminal"] = _terminal_kernel(lf, nx)
+    kern["rollout_step"] = _rollout_kernel(f, l, nx, nu)
+    return kern, lay
 
-    # --- linearisation ----------------------------------------------------------------------------
+
+def _linearize_kernel(f, l, nx, nu, method):
+    """The `linearize` kernel (x, u) -> (f, d), the layout of d, and d as SX of (x, u)."""
+    kern = {}
     x = ca.SX.sym("x", nx)
     u = ca.SX.sym("u", nu)
     z = ca.vertcat(x, u)
@@ -198,8 +203,12 @@ def iteration_kernels(problem, method: str = "ddp", regularization: str = "quu",
     data = ca.vertcat(_nz(F), l_z, _nz(ca.project(H_l, sp_H)), T_nz)
     assert data.numel() == lay.nd
     kern["linearize"] = ca.Function("linearize", [x, u], [ca.densify(fv), data], ["x", "u"], ["f", "d"])
+    return kern, lay, data
 
-    # --- one step of the backward recursion ---------------------------------------------------------
+
+def _sweep_kernel(lay, data, regularization, value_update, fold_constants):
+    """One step of the backward recursion (q_terms, gains, value_update of `common`)."""
+    nx, nu, nz = lay.nx, lay.nu, lay.nz
     Vx1 = ca.SX.sym("Vx_next", nx)
     Vxx1 = ca.SX.sym("Vxx_next", nx, nx)
     dV = ca.SX.sym("dV_in", 2)
@@ -218,12 +227,14 @@ def iteration_kernels(problem, method: str = "ddp", regularization: str = "quu",
     if lay.nT:
         hn = hn + ca.mtimes(ca.SX(lay.sp_T, d[lay.o_T: lay.o_T + lay.nT]), Vx1)
     H = ca.densify(ca.SX(lay.sp_H, hn))  # lower triangle of h_zz (ddp) or l_zz (ilqr)
+    # q_terms
     Qz = lz + ca.mtimes(Fm.T, Vx1)
     S = ca.mtimes(Fm.T, ca.mtimes(Vxx1, Fm))  # only the entries used below are evaluated
     Qx, Qu = Qz[:nx], Qz[nx:]
     Qxx = _symmetric_from_lower(H[:nx, :nx] + S[:nx, :nx], nx)
     Qux = ca.densify(H[nx:, :nx] + S[nx:, :nx])
     Quu = _symmetric_from_lower(H[nx:, nx:] + S[nx:, nx:], nu)
+    # regularized, gains
     if regularization == "quu":
         Quu_r, Qux_r = Quu + mu_q * ca.SX.eye(nu), Qux
     else:
@@ -235,6 +246,7 @@ def iteration_kernels(problem, method: str = "ddp", regularization: str = "quu",
         fail = fail + (1 - (p > 0))
     kK = -_chol_solve(Lc, inv, ca.horzcat(Qu, Qux_r), nu)
     kk, KK = kK[:, 0], kK[:, 1:]
+    # value_update
     Quu_k = ca.mtimes(Quu, kk)
     Vx = Qx + ca.mtimes(KK.T, Quu_k + Qu) + ca.mtimes(Qux.T, kk)
     if value_update == "tassa":
@@ -245,19 +257,24 @@ def iteration_kernels(problem, method: str = "ddp", regularization: str = "quu",
         raise ValueError(f"value_update must be 'tassa' or 'reduced', got {value_update!r}")
     Vxx = _symmetric_from_lower(V, nx)
     dV_new = ca.vertcat(dV[0] + ca.dot(kk, Qu), dV[1] + 0.5 * ca.dot(kk, Quu_k))
-    kern["sweep_step"] = ca.Function(
+    return ca.Function(
         "sweep_step", [Vx1, Vxx1, dV, d_sym, mu_q, mu_v],
         [ca.densify(Vx), Vxx, dV_new, ca.densify(kk), ca.densify(KK.T), fail, Quu],
         ["Vx_next", "Vxx_next", "dV_in", "d", "mu_quu", "mu_vxx"], ["Vx", "Vxx", "dV", "k", "Kt", "fail", "Quu"],
     )
 
+
+def _terminal_kernel(lf, nx):
+    """lf, lf_x, lf_xx at x_N."""
     xN = ca.SX.sym("xN", nx)
     lfv = lf(xN)
     lf_xx, lf_x = ca.hessian(lfv, xN)
-    kern["terminal"] = ca.Function("terminal", [xN], [lfv, ca.densify(lf_x), ca.densify(lf_xx)],
-                                   ["x"], ["lf", "lf_x", "lf_xx"])
+    return ca.Function("terminal", [xN], [lfv, ca.densify(lf_x), ca.densify(lf_xx)],
+                       ["x"], ["lf", "lf_x", "lf_xx"])
 
-    # --- one step of the closed-loop rollout -----------------------------------------------------------
+
+def _rollout_kernel(f, l, nx, nu):
+    """One step of the closed-loop rollout: u = U + alpha k + K (x - X), x' = f(x, u), l(x, u)."""
     xs = ca.SX.sym("x", nx)
     uref = ca.SX.sym("uref", nu)
     ks = ca.SX.sym("k", nu)
@@ -265,11 +282,10 @@ def iteration_kernels(problem, method: str = "ddp", regularization: str = "quu",
     xref = ca.SX.sym("xref", nx)
     alpha = ca.SX.sym("alpha")
     us = (alpha * ks + uref) + ca.mtimes(Kt.T, xs - xref)
-    kern["rollout_step"] = ca.Function(
+    return ca.Function(
         "rollout_step", [xs, uref, ks, Kt, xref, alpha], [f(xs, us), us, l(xs, us)],
         ["x", "uref", "k", "Kt", "xref", "alpha"], ["x_next", "u", "l"],
     )
-    return kern, lay
 
 
 # ------------------------------------------------------------------------------------------------
@@ -419,13 +435,13 @@ def _ptr(a: np.ndarray) -> int:
 class CompiledIteration:
     """Linearisation, backward sweep and closed-loop rollout of `problem` in compiled code.
 
-    Obtain it from `compiled_iteration(problem, method, ...)` (built once per problem).  Methods
-    mirror the numpy path of `ddp.solve_ddp`:
+    Obtain it from `build_compiled_iteration(problem, method, ...)`; `ddp.DDPSolver` builds one
+    and keeps it.  Methods mirror the numpy engine of `ddp`:
 
     * `linearize(X, U)`: the per-stage data at (X, U), one C call; returns f(x_k, u_k) (N, nx)
       (an internal buffer, valid until the next call);
-    * `backward(mu, regularization, compute_min_eig, allow_indefinite)`: a `ddp.BackwardPass`
-      about the last linearisation, equal (to rounding) to `ddp.backward_pass` there;
+    * `backward(mu, regularization, compute_min_eig, allow_indefinite)`: a `common.BackwardPass`
+      about the last linearisation, equal (to rounding) to `common.backward_pass` there;
     * `rollout(X, U, k, K, alpha)`: (X_new, U_new, cost) as `ddp.forward_pass`.
 
     A returned BackwardPass holds copies of k, K, Vx, dV; its Vxx is a view of an internal buffer,
@@ -508,9 +524,10 @@ class CompiledIteration:
 
     # -- backward pass ------------------------------------------------------------------------------
     def backward(self, mu: float, regularization: str | None = None, compute_min_eig: bool = False,
-                 allow_indefinite: bool = False) -> BackwardPass:
-        """`ddp.backward_pass` about the last linearisation, in one C call (regularization: that
-        of the kernels, the default; another one is an error)."""
+                 allow_indefinite: bool = False, return_q: bool = False) -> BackwardPass:
+        """`common.backward_pass` about the last linearisation, in one C call (regularization: that
+        of the kernels, the default; another one is an error).  return_q: Q = {"Quu": the
+        unregularised Quu (N, nu, nu)} (all of the reference's Q's when it runs instead)."""
         if not self._linearized:
             raise RuntimeError("linearize(X, U) before backward()")
         regularization = regularization or self.regularization
@@ -532,22 +549,23 @@ class CompiledIteration:
                 ok = math.isfinite(float(self._Vx.sum() + self._Vxx.sum() + self._dV.sum()
                                          + self._kff.sum() + self._K.sum()))
         if not ok and allow_indefinite:
-            return self.reference_backward(mu, regularization, compute_min_eig, allow_indefinite)
+            return self.reference_backward(mu, regularization, compute_min_eig, allow_indefinite, return_q)
         min_eig = None
         if compute_min_eig:
             if regularization == "vxx" and mu != 0.0:
-                return self.reference_backward(mu, regularization, compute_min_eig, allow_indefinite)
+                return self.reference_backward(mu, regularization, compute_min_eig, allow_indefinite, return_q)
             Q = self._Quu[(0 if failed_stage is None else failed_stage):]
             if np.all(np.isfinite(Q)):
                 min_eig = float(np.linalg.eigvalsh(Q + mu * np.eye(self.nu)).min())
             else:
                 min_eig = -math.inf
+        Q = {"Quu": self._Quu.copy()} if return_q else None
         return BackwardPass(self._kff.copy(), self._K.copy(), self._Vx.copy(), self._Vxx, self._dV.copy(),
-                            ok, min_eig, failed_stage, None)
+                            ok, min_eig, failed_stage, Q)
 
     def reference_backward(self, mu, regularization="quu", compute_min_eig=False, allow_indefinite=False,
                            return_q=False) -> BackwardPass:
-        """The numpy reference `ddp.backward_pass` about the last linearisation."""
+        """The numpy reference `common.backward_pass` about the last linearisation."""
         pr = self.problem
         X, U = self._X.copy(), self._U.copy()
         d = pr.stage_derivatives(X, U)
@@ -585,80 +603,40 @@ class CompiledIteration:
 
 
 # ------------------------------------------------------------------------------------------------
-# Construction and cache
+# Construction
 # ------------------------------------------------------------------------------------------------
-# Per problem (weakly referenced): {(method, regularization): (settings, CompiledIteration | None)}
-_CACHE: dict[int, dict] = {}
-
-
-def _problem_entry(problem) -> dict:
-    return problem_cache(_CACHE, problem, (id(problem.f), id(problem.l), id(problem.lf), problem.N))
-
-
-# Compiler settings for iterations built on demand (by solve_ddp, or compiled_iteration without
-# arguments); `set_defaults` changes them.  Kernels: codegen.compile_functions with these flags;
-# the driver (a few loops) always at driver_flags.
-DEFAULTS = {"compiler": "cc", "flags": "-O2", "driver_flags": "-O2", "cache_dir": None}
-
-
-def set_defaults(compiler: str | None = None, flags: str | None = None, cache_dir=None):
-    """Compiler, flags and cache directory (None: the user cache) for iterations built on demand."""
-    if compiler is not None:
-        DEFAULTS["compiler"] = compiler
-    if flags is not None:
-        DEFAULTS["flags"] = flags
-    DEFAULTS["cache_dir"] = cache_dir
-
-
-def compiled_iteration(problem, method: str = "ddp", regularization: str = "quu", compiler: str | None = None,
-                       flags: str | None = None, cache_dir=None, log=None) -> CompiledIteration | None:
+def build_compiled_iteration(problem, method: str = "ddp", regularization: str = "quu",
+                             codegen: CodegenOptions = CodegenOptions(), log=None) -> CompiledIteration | None:
     """The CompiledIteration of `problem` (an OptimalControlProblem) for `method` ("ddp", "ilqr")
-    and `regularization` ("quu", "vxx"), cached on the problem (weakly; rebuilt when its f, l, lf
-    or N change).  One library per problem, method and regularization.
+    and `regularization` ("quu", "vxx"): one library per problem, method and regularization.
 
-    Without compiler, flags and cache_dir, returns the iteration already built for this problem,
-    method and regularization whatever its settings (this is what solve_ddp does), or builds one
-    with DEFAULTS.
-    With any of them, builds (or loads from the disk cache) with those settings unless the one
-    at hand has them; so preparing a problem once, e.g. with the config's codegen settings before
-    the search forks its workers, makes every later solve use it.
-
-    Kernels are generated from problem.f, l, lf and compiled by `codegen.compile_functions`
-    (cached on disk in `cache_dir`), the driver likewise.  Returns None (solve_ddp then runs the
-    numpy reference) when f, l, lf have no SX form or no compiler works.
+    Kernels are generated from problem.f, l, lf and compiled by `codegen.compile_functions` with
+    codegen.compiler and codegen.flags (cached on disk in codegen.cache_dir), the driver likewise
+    at codegen.driver_flags.  Nothing is kept in this module: the caller (`ddp.DDPSolver`) holds
+    the iteration.  Returns None (the solver then runs the numpy reference) when f, l, lf have no
+    SX form or no compiler works.
     build_info: model_time_s (symbolic kernels), build_time_s (generation + compilation; 0 when
     cached), kernel_build_time_s, driver_build_time_s, cached, library, driver, flags, message.
     """
-    data = _problem_entry(problem)
-    explicit = compiler is not None or flags is not None or cache_dir is not None
-    settings = (compiler or DEFAULTS["compiler"], flags or DEFAULTS["flags"],
-                str(cache_dir if cache_dir is not None else DEFAULTS["cache_dir"]))
-    key = (method, regularization)
-    if key in data and (not explicit or data[key][0] == settings):
-        return data[key][1]
-    compiler, flags = settings[0], settings[1]
-    cache_dir = cache_dir if cache_dir is not None else DEFAULTS["cache_dir"]
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     t0 = time.perf_counter()
     built = iteration_kernels(problem, method, regularization)
     model_time = time.perf_counter() - t0
     if built is None:
-        data[key] = (settings, None)
         return None
     kern, lay = built
-    compiled, info = compile_functions(kern, f"{problem.name}_iteration_{method}_{regularization}", compiler=compiler,
-                                       flags=flags, cache_dir=cache_dir, log=log)
-    driver, driver_time, driver_cached = driver_library(compiler, DEFAULTS["driver_flags"], cache_dir, log)
+    compiled, info = compile_functions(kern, f"{problem.name}_iteration_{method}_{regularization}",
+                                       compiler=codegen.compiler, flags=codegen.flags, cache_dir=codegen.cache_dir,
+                                       log=log)
+    driver, driver_time, driver_cached = driver_library(codegen.compiler, codegen.driver_flags, codegen.cache_dir, log)
     if not info.compiled or driver is None:
-        data[key] = (settings, None)
         return None
     build_info = {"model_time_s": model_time, "build_time_s": info.build_time_s + driver_time,
                   "kernel_build_time_s": info.build_time_s, "driver_build_time_s": driver_time,
                   "cached": bool(info.cached and driver_cached), "library": info.library, "driver": driver,
-                  "flags": flags, "compiler": info.compiler, "message": info.message}
+                  "flags": codegen.flags, "compiler": info.compiler, "message": info.message}
     it = CompiledIteration(problem, method, regularization, compiled, lay, info.library, driver, build_info)
-    data[key] = (settings, it)
     if not build_info["cached"]:
         log(f"compiled DDP iteration ({method}, {regularization}): built in {build_info['build_time_s']:.1f} s "
-            f"({Path(info.library).name}, flags {flags})")
+            f"({Path(info.library).name}, flags {codegen.flags})")
     return it

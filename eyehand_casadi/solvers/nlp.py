@@ -29,8 +29,9 @@ compile; light/heavy = f with ~1.3k/~3.8k SX instructions):
                                  light: build  per iter      heavy: build  per iter
     MX + map (default)                  0.3 s    50-57 ms           0.4 s   150-170 ms
     SX, expand=True                     4-5 s    13-22 ms          38-40 s  160-220 ms
-    MX + map, codegen=True (-O1)        3 s      15-32 ms            5 s     50-60 ms
-    (codegen with codegen_max_num_dir=1; with CasADi's default of 64 the compile takes 11/40 s)
+    MX + map, JIT codegen (-O1)         3 s      15-32 ms            5 s     50-60 ms
+    (JIT with max_num_dir=1, CodegenOptions.nlp_max_num_dir; with CasADi's default of 64 the
+    compile takes 11/40 s)
 
 (lower ends: fatrop, upper: Ipopt).  Expanding forms the whole-horizon SX Hessian symbolically,
 which is what makes it slow to build; MX + map holds one stage copy, and its generated C is one
@@ -39,29 +40,30 @@ codegen for long solves of a big one.
 """
 from __future__ import annotations
 
+import shlex
 import time
+from types import MappingProxyType
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Mapping
 
 import casadi as ca
 import numpy as np
 
-from .cache import problem_cache
+from ..codegen import CodegenOptions
+from .common import NLP_SOLVERS
 from .result import SolverResult
 
-SOLVERS = ("ipopt", "fatrop")
-
 # Ipopt defaults of this package (anything here can be overridden by NLPOptions.ipopt_options).
-DEFAULT_IPOPT_OPTIONS: dict[str, Any] = {
+DEFAULT_IPOPT_OPTIONS: Mapping[str, Any] = MappingProxyType({
     "hessian_approximation": "exact",
     "linear_solver": "mumps",
     "acceptable_tol": 1e-7,
     "acceptable_iter": 15,
     "nlp_scaling_method": "gradient-based",
     "sb": "yes",  # no banner
-}
+})
 # Applied on top when multipliers are given (costates_init): start from the given primal-dual point.
-DEFAULT_IPOPT_WARM_START_OPTIONS: dict[str, Any] = {
+DEFAULT_IPOPT_WARM_START_OPTIONS: Mapping[str, Any] = MappingProxyType({
     "warm_start_init_point": "yes",
     "warm_start_bound_push": 1e-9,
     "warm_start_bound_frac": 1e-9,
@@ -69,54 +71,35 @@ DEFAULT_IPOPT_WARM_START_OPTIONS: dict[str, Any] = {
     "warm_start_slack_bound_frac": 1e-9,
     "warm_start_mult_bound_push": 1e-9,
     "mu_init": 1e-9,
-}
-DEFAULT_FATROP_OPTIONS: dict[str, Any] = {}
+})
+DEFAULT_FATROP_OPTIONS: Mapping[str, Any] = MappingProxyType({})
 
 
-@dataclass
+@dataclass(frozen=True)
 class NLPOptions:
-    """Options of `solve_nlp`.
+    """Numerics of the multiple-shooting NLP solvers (`NLPSolver`); the home of their defaults.
 
-    tol, max_iter: passed to both solvers (Ipopt `tol`/`max_iter`, fatrop `tol`/`max_iter`).
-    verbose: print the solver's own iteration table (Ipopt print_level 5, fatrop print_level 5).
-    expand: None or False builds the NLP from MX calls of the mapped stage functions; True expands
-        it to SX (only possible when f, l, lf are SX functions; slower to build, faster to evaluate).
-    codegen: JIT-compile the NLP's functions to C (nlpsol jit=True, compiler `compiler`,
-        `codegen_flags`).  Needs a C compiler on PATH.  codegen_max_num_dir sets the oracle's
-        max_num_dir (directional derivatives per sweep): 1 keeps the generated derivative code
-        small, which cuts compile time ~10x against CasADi's default 64 at similar speed.
-    ipopt_options / fatrop_options: solver options, merged over the package defaults
-        (DEFAULT_IPOPT_OPTIONS / DEFAULT_FATROP_OPTIONS), e.g. {"mu_init": 1e-3,
-        "nlp_scaling_method": "none", "max_cpu_time": 60}.
-    warm_start_options: Ipopt options added when multipliers are given (costates_init),
-        merged over DEFAULT_IPOPT_WARM_START_OPTIONS.
-    casadi_options: extra nlpsol (CasADi-level) options.
+    The config's `nlp` section uses these names; a value it does not set comes from here.
     """
 
+    # Passed to both solvers (Ipopt `tol`/`max_iter`, fatrop `tol`/`max_iter`).  Cold Ipopt needs
+    # ~800 iterations in the saccadic basin of the eye-hand problem (README, solver notes).
     tol: float = 1e-9
-    max_iter: int = 500
+    max_iter: int = 1000
+    # Print the solver's own iteration table (Ipopt print_level 5, fatrop print_level 5).
     verbose: bool = False
+    # None or False builds the NLP from MX calls of the mapped stage functions; True expands it to
+    # SX (only possible when f, l, lf are SX functions; slower to build, faster to evaluate).
     expand: bool | None = None
-    codegen: bool = False
-    compiler: str = "shell"
-    codegen_flags: tuple[str, ...] = ("-O1",)
-    codegen_max_num_dir: int | None = 1
-    ipopt_options: dict[str, Any] = field(default_factory=dict)
-    fatrop_options: dict[str, Any] = field(default_factory=dict)
-    warm_start_options: dict[str, Any] = field(default_factory=dict)
-    casadi_options: dict[str, Any] = field(default_factory=dict)
-
-
-# ------------------------------------------------------------------------------------------------
-# Per-problem cache (transcription, solvers, KKT function), dropped when the problem is collected.
-# Keyed by id(problem) and the ids of its f, l, lf, so replacing problem.functions by compiled ones
-# rebuilds.
-_CACHE: dict[int, dict] = {}
-
-
-def _problem_cache(problem) -> dict:
-    funs = problem.functions
-    return problem_cache(_CACHE, problem, (id(funs["f"]), id(funs["l"]), id(funs["lf"])))
+    # Solver options merged over the package defaults (DEFAULT_IPOPT_OPTIONS /
+    # DEFAULT_FATROP_OPTIONS), e.g. {"mu_init": 1e-3, "nlp_scaling_method": "none"}.
+    ipopt_options: Mapping[str, Any] = field(default_factory=dict)
+    fatrop_options: Mapping[str, Any] = field(default_factory=dict)
+    # Ipopt options added when multipliers are given (costates_init), merged over
+    # DEFAULT_IPOPT_WARM_START_OPTIONS.
+    warm_start_options: Mapping[str, Any] = field(default_factory=dict)
+    # Extra nlpsol (CasADi-level) options.
+    casadi_options: Mapping[str, Any] = field(default_factory=dict)
 
 
 def _second_order_ok(fun: ca.Function) -> bool:
@@ -142,25 +125,17 @@ def model_functions(problem) -> tuple[ca.Function, ca.Function, ca.Function, str
     problem.functions["f"], ["l"], ["lf"] when CasADi can differentiate them twice (symbolic, or
     externals that carry their derivatives); otherwise (e.g. externals compiled by
     eyehand_casadi.codegen, which hold no derivative code) the problem's own f, l, lf fields, i.e.
-    the symbolic model those externals were compiled from.  Use NLPOptions(codegen=True) to get
+    the symbolic model those externals were compiled from.  Give NLPSolver a CodegenOptions to get
     compiled NLP derivatives in that case.
     """
-    cache = _problem_cache(problem)
-    if "model_functions" not in cache:
-        funs = [problem.functions[n] for n in ("f", "l", "lf")]
-        if all(_second_order_ok(fn) for fn in funs):
-            cache["model_functions"] = (*funs, "problem.functions")
-        else:
-            own = [problem.f, problem.l, problem.lf]
-            if not all(_second_order_ok(fn) for fn in own):
-                raise ValueError("neither problem.functions['f'/'l'/'lf'] nor problem.f/l/lf can be "
-                                 "differentiated twice by CasADi; the NLP needs exact Hessians")
-            cache["model_functions"] = (*own, "problem.f/l/lf (problem.functions not differentiable)")
-    return cache["model_functions"]
-
-
-def _all_sx(problem) -> bool:
-    return all(fn.is_a("SXFunction") for fn in model_functions(problem)[:3])
+    funs = [problem.functions[n] for n in ("f", "l", "lf")]
+    if all(_second_order_ok(fn) for fn in funs):
+        return (*funs, "problem.functions")
+    own = [problem.f, problem.l, problem.lf]
+    if not all(_second_order_ok(fn) for fn in own):
+        raise ValueError("neither problem.functions['f'/'l'/'lf'] nor problem.f/l/lf can be "
+                         "differentiated twice by CasADi; the NLP needs exact Hessians")
+    return (*own, "problem.f/l/lf (problem.functions not differentiable)")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -199,7 +174,7 @@ def lam_g_from_costates(costates: np.ndarray, N: int, nx: int) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------------------
-def _transcription(problem) -> dict:
+def _transcription(problem, model: tuple) -> dict:
     """The NLP {x, p, f, g} as MX, calling the mapped model functions (one stage copy each)."""
     N, nx, nu = problem.N, problem.nx, problem.nu
     w = ca.MX.sym("w", N * (nx + nu) + nx)
@@ -208,7 +183,7 @@ def _transcription(problem) -> dict:
     X = XU[:nx, :]
     U = XU[nx:, :]
     xN = w[N * (nx + nu):]
-    f, l, lf, _ = model_functions(problem)
+    f, l, lf, _ = model
     f_map = f.map("f_stages", "serial", N, [], [])
     l_map = l.map("l_stages", "serial", N, [], [])
     gaps = ca.horzcat(X[:, 1:], xN) - f_map(X, U)  # (nx, N): x_{k+1} - f(x_k, u_k)
@@ -217,17 +192,19 @@ def _transcription(problem) -> dict:
     return {"x": w, "p": x0, "f": J, "g": g}
 
 
-def _nlpsol_options(problem, solver: str, opts: NLPOptions, warm_start: bool) -> dict[str, Any]:
-    """The nlpsol options dict for this solver and option set."""
+def _nlpsol_options(problem, solver: str, opts: NLPOptions, warm_start: bool, all_sx: bool,
+                    codegen: CodegenOptions | None) -> dict[str, Any]:
+    """The nlpsol options dict for this solver, option set and code generation (None: no JIT)."""
     expand = bool(opts.expand)
-    if expand and not _all_sx(problem):
+    if expand and not all_sx:
         raise ValueError("expand=True needs f, l, lf to be SX functions")
     copts: dict[str, Any] = {"expand": expand, "print_time": bool(opts.verbose), "error_on_fail": False}
-    if opts.codegen:
-        copts.update({"jit": True, "compiler": opts.compiler,
-                      "jit_options": {"flags": list(opts.codegen_flags), "verbose": False}})
-        if opts.codegen_max_num_dir is not None:
-            copts["oracle_options"] = {"max_num_dir": int(opts.codegen_max_num_dir)}
+    if codegen is not None and codegen.enabled:
+        copts.update({"jit": True, "compiler": "shell",
+                      "jit_options": {"compiler": codegen.compiler, "flags": shlex.split(codegen.nlp_flags),
+                                      "verbose": False}})
+        if codegen.nlp_max_num_dir is not None:
+            copts["oracle_options"] = {"max_num_dir": int(codegen.nlp_max_num_dir)}
     if solver == "ipopt":
         iopts = dict(DEFAULT_IPOPT_OPTIONS)
         iopts.update({"tol": opts.tol, "max_iter": int(opts.max_iter),
@@ -248,71 +225,92 @@ def _nlpsol_options(problem, solver: str, opts: NLPOptions, warm_start: bool) ->
     return copts
 
 
-def _cached_nlpsol(problem, solver: str, opts: NLPOptions, warm_start: bool) -> tuple[ca.Function, float]:
-    """(nlpsol, build time), built once per problem, solver and option set.
+class NLPSolver:
+    """The multiple-shooting NLP of `problem` with Ipopt or fatrop, built once, solved many times.
 
-    The cache holds CasADi objects only (never the problem), so it does not keep problems alive.
-    """
-    cache = _problem_cache(problem)
-    key = (solver, bool(warm_start), repr(opts))
-    solvers = cache.setdefault("nlpsol", {})
-    if key not in solvers:
-        t0 = time.perf_counter()
-        if "transcription" not in cache:
-            cache["transcription"] = _transcription(problem)
-        copts = _nlpsol_options(problem, solver, opts, warm_start)
-        fn = ca.nlpsol(f"{problem.name}_ms_{solver}", solver, cache["transcription"], copts)
-        solvers[key] = (fn, time.perf_counter() - t0)
-    return solvers[key]
-
-
-class MultipleShootingNLP:
-    """The transcribed NLP with an nlpsol for one solver and option set; solve() many times.
-
-    warm_start=True builds Ipopt with warm_start_init_point=yes (use it when passing costates_init).
+    Owns the transcription, the nlpsols and the KKT residual function.  Ipopt has two nlpsols: a
+    cold one and one with warm_start_init_point=yes for solves given multipliers; the one for
+    `warm_start` is built here, the other on first use.
+    codegen: None (CasADi's virtual machine) or CodegenOptions: JIT-compile the NLP's functions
+    (nlpsol jit=True with codegen.compiler, codegen.nlp_flags, codegen.nlp_max_num_dir; needs a C
+    compiler on PATH).
     """
 
     def __init__(self, problem, solver: str = "ipopt", options: NLPOptions | None = None,
-                 warm_start: bool = False):
-        if solver not in SOLVERS:
-            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+                 codegen: CodegenOptions | None = None, warm_start: bool = False):
+        if solver not in NLP_SOLVERS:
+            raise ValueError(f"solver must be one of {NLP_SOLVERS}, got {solver!r}")
         self.problem = problem
         self.solver_name = solver
         self.options = options or NLPOptions()
-        self.warm_start = bool(warm_start)
-        self.solver, self.build_time_s = _cached_nlpsol(problem, solver, self.options, self.warm_start)
+        self.codegen = codegen if codegen is not None and codegen.enabled else None
+        t0 = time.perf_counter()
+        self.model = model_functions(problem)
+        self.transcription = _transcription(problem, self.model)
+        self.kkt = kkt_function(problem, self.model)
+        self._setup_time = time.perf_counter() - t0
+        self._nlpsol: dict[bool, tuple[ca.Function, float]] = {}
+        self.nlpsol(warm_start)
 
-    def solve(self, X_init: np.ndarray | None, U_init: np.ndarray | None,
+    @property
+    def build_time_s(self) -> float:
+        """Transcription and construction of the nlpsols built so far (incl. any JIT compile)."""
+        return self._setup_time + sum(t for _, t in self._nlpsol.values())
+
+    def nlpsol(self, warm_start: bool) -> ca.Function:
+        """The CasADi nlpsol for a cold start, or (warm_start) for a start with multipliers."""
+        warm_start = bool(warm_start) and self.solver_name == "ipopt"
+        if warm_start not in self._nlpsol:
+            t0 = time.perf_counter()
+            all_sx = all(fn.is_a("SXFunction") for fn in self.model[:3])
+            copts = _nlpsol_options(self.problem, self.solver_name, self.options, warm_start, all_sx, self.codegen)
+            fn = ca.nlpsol(f"{self.problem.name}_ms_{self.solver_name}", self.solver_name, self.transcription, copts)
+            self._nlpsol[warm_start] = (fn, time.perf_counter() - t0)
+        return self._nlpsol[warm_start][0]
+
+    def solve(self, U0: np.ndarray | None = None, X0: np.ndarray | None = None,
               costates_init: np.ndarray | None = None, x0: np.ndarray | None = None) -> SolverResult:
+        """Solve from controls U0 (N, nu) (None: zeros) and states X0 (N+1, nx) (None: the rollout
+        of U0).  costates_init (N+1, nx): equality multipliers in the SolverResult convention;
+        with Ipopt they are passed as lam_g0 with warm_start_init_point=yes.  fatrop (casadi 3.8
+        interface) takes no initial multipliers, so for fatrop only the primal guess is used.
+        wall_time_s is the solve alone, the build time is info["build_time_s"]."""
         p = self.problem
         N, nx, nu = p.N, p.nx, p.nu
         x0 = p.x0 if x0 is None else np.asarray(x0, dtype=float).reshape(nx)
-        U0 = np.zeros((N, nu)) if U_init is None else np.asarray(U_init, dtype=float).reshape(N, nu)
-        if X_init is None:
-            X0, _ = p.rollout(U0, x0)
-        else:
-            X0 = np.asarray(X_init, dtype=float).reshape(N + 1, nx)
-        args = {"x0": pack_primal(X0, U0), "p": x0, "lbg": 0.0, "ubg": 0.0}
+        U_init = np.zeros((N, nu)) if U0 is None else np.asarray(U0, dtype=float).reshape(N, nu)
+        X_init = p.rollout(U_init, x0)[0] if X0 is None else np.asarray(X0, dtype=float).reshape(N + 1, nx)
+        args = {"x0": pack_primal(X_init, U_init), "p": x0, "lbg": 0.0, "ubg": 0.0}
+        warm = costates_init is not None and self.solver_name == "ipopt"
         if costates_init is not None:
             args["lam_g0"] = lam_g_from_costates(costates_init, N, nx)
+        solver = self.nlpsol(warm)
         t0 = time.perf_counter()
-        sol = self.solver(**args)
+        sol = solver(**args)
         wall = time.perf_counter() - t0
-        stats = self.solver.stats()
+        stats = solver.stats()
         X, U = unpack_primal(np.array(sol["x"]).ravel(), N, nx, nu)
         costates = costates_from_lam_g(np.array(sol["lam_g"]).ravel(), N, nx)
-        kkt = kkt_residuals(p, X, U, costates, x0=x0)
+        kkt = kkt_residuals(p, X, U, costates, x0=x0, function=self.kkt)
+        status, info = self._report(sol, stats, kkt, warm)
+        return SolverResult(
+            solver=self.solver_name, X=X, U=U, cost=p.trajectory_cost(X, U), status=status,
+            iterations=int(stats.get("iter_count", -1)), wall_time_s=wall, costates=costates,
+            cost_history=list(info.get("iteration_log", {}).get("obj", [])), info=info,
+        )
 
+    def _report(self, sol, stats: dict, kkt: dict, warm: bool) -> tuple[str, dict[str, Any]]:
+        """The status word and the info dict of a finished solve."""
         info: dict[str, Any] = {
             "success": bool(stats.get("success", False)),
             "unified_return_status": str(stats.get("unified_return_status", "")),
-            "build_time_s": self.build_time_s,
+            "build_time_s": self._setup_time + self._nlpsol[warm][1],  # incl. any JIT compile
             "objective": float(sol["f"]),
             "kkt_primal": kkt["primal"],
             "kkt_dual": kkt["dual"],
-            "warm_start_multipliers": costates_init is not None and self.solver_name == "ipopt",
-            "codegen": bool(self.options.codegen),
-            "model_functions": model_functions(p)[3],
+            "warm_start_multipliers": warm,
+            "codegen": self.codegen is not None,
+            "model_functions": self.model[3],
             "expand": bool(self.options.expand),
             "n_eval": {k[len("n_call_"):]: int(v) for k, v in stats.items() if k.startswith("n_call_")},
             "t_wall_eval_s": {k[len("t_wall_"):]: float(v) for k, v in stats.items()
@@ -340,49 +338,28 @@ class MultipleShootingNLP:
             info["primal_infeasibility"] = kkt["primal"]
             info["dual_infeasibility"] = kkt["dual"]
             info["infeasibility_source"] = "kkt_residuals"
-        return SolverResult(
-            solver=self.solver_name, X=X, U=U, cost=p.trajectory_cost(X, U), status=status,
-            iterations=int(stats.get("iter_count", -1)), wall_time_s=wall, costates=costates,
-            cost_history=list(info.get("iteration_log", {}).get("obj", [])), info=info,
-        )
+        return status, info
 
 
-def build_nlp(problem, solver: str = "ipopt", options: NLPOptions | None = None,
-              warm_start: bool = False) -> MultipleShootingNLP:
-    """The MultipleShootingNLP of `problem` for this solver and option set (nlpsol cached)."""
-    return MultipleShootingNLP(problem, solver, options, warm_start)
-
-
-def solve_nlp(problem, X_init: np.ndarray | None, U_init: np.ndarray | None, solver: str = "ipopt",
-              costates_init: np.ndarray | None = None, options: NLPOptions | None = None) -> SolverResult:
-    """Solve the multiple-shooting NLP of `problem` with Ipopt or fatrop.
-
-    X_init (N+1, nx) / U_init (N, nu): primal initial guess (X_init None: rollout of U_init;
-    U_init None: zeros).  costates_init (N+1, nx): equality multipliers in the SolverResult
-    convention; with Ipopt they are passed as lam_g0 with warm_start_init_point=yes.  fatrop
-    (casadi 3.8 interface) takes no initial multipliers, so for fatrop only the primal guess is used.
-    The built solver is cached per problem and option set; wall_time_s is the solve alone, the
-    build time is info["build_time_s"].
-    """
-    warm = costates_init is not None and solver == "ipopt"
-    nlp = build_nlp(problem, solver, options, warm_start=warm)
-    res = nlp.solve(X_init, U_init, costates_init)
-    return res
+def solve_nlp(problem, U0: np.ndarray | None = None, X0: np.ndarray | None = None, solver: str = "ipopt",
+              costates_init: np.ndarray | None = None, options: NLPOptions | None = None,
+              codegen: CodegenOptions | None = None) -> SolverResult:
+    """One solve of the multiple-shooting NLP: `NLPSolver(problem, solver, options, codegen)
+    .solve(U0, X0, costates_init)` (builds the solver every call; hold an NLPSolver to reuse it)."""
+    return NLPSolver(problem, solver, options, codegen, costates_init is not None).solve(U0, X0, costates_init)
 
 
 # ------------------------------------------------------------------------------------------------
-def _kkt_function(problem) -> ca.Function:
+def kkt_function(problem, model: tuple | None = None) -> ca.Function:
     """One CasADi function: residuals of the multiple-shooting KKT conditions, all stages at once.
 
     Inputs X (nx, N+1), U (nu, N), Lam (nx, N+1), x0 (nx); outputs
     primal (nx, N+1): column 0 is x_0 - x0, column k+1 is x_{k+1} - f(x_k, u_k);
     dual_x (nx, N+1): dL/dx_k = l_x + f_x^T lam_{k+1} - lam_k, last column lf_x - lam_N;
     dual_u (nu, N):   dL/du_k = l_u + f_u^T lam_{k+1}.
+    model: (f, l, lf, source) as from `model_functions` (computed when None).
     """
-    cache = _problem_cache(problem)
-    if "kkt" in cache:
-        return cache["kkt"]
-    f, l, lf, _ = model_functions(problem)
+    f, l, lf, _ = model if model is not None else model_functions(problem)
     N, nx, nu = problem.N, problem.nx, problem.nu
     Sym = ca.SX if f.is_a("SXFunction") and l.is_a("SXFunction") else ca.MX
     x = Sym.sym("x", nx)
@@ -405,25 +382,25 @@ def _kkt_function(problem) -> ca.Function:
     dual_x = ca.horzcat(Hx - Ls[:, :N], term(Xs[:, N]) - Ls[:, N])
     fun = ca.Function("kkt_residuals", [Xs, Us, Ls, x0], [primal, dual_x, Hu],
                       ["X", "U", "Lam", "x0"], ["primal", "dual_x", "dual_u"])
-    cache["kkt"] = fun
     return fun
 
 
 def kkt_residuals(problem, X: np.ndarray, U: np.ndarray, costates: np.ndarray,
-                  x0: np.ndarray | None = None) -> dict:
+                  x0: np.ndarray | None = None, function: ca.Function | None = None) -> dict:
     """KKT residuals of the multiple-shooting NLP at (X, U) with multipliers `costates`.
 
     Convention of SolverResult: L = J + sum_k lam_{k+1}^T (f(x_k,u_k) - x_{k+1}) + lam_0^T (x0 - x_0).
     Returns (JSON-friendly) primal = max |constraint|, dual = max |grad_{x,u} L|, and per stage:
     primal_per_stage[k] (k = 0: initial state, k >= 1: gap x_k - f(x_{k-1}, u_{k-1})),
     dual_x_per_stage[k] (k = 0..N), dual_u_per_stage[k] (k = 0..N-1), and the worst stages.
+    function: a prebuilt `kkt_function(problem)` (built here when None).
     """
     N, nx, nu = problem.N, problem.nx, problem.nu
     X = np.asarray(X, dtype=float).reshape(N + 1, nx)
     U = np.asarray(U, dtype=float).reshape(N, nu)
     Lam = np.asarray(costates, dtype=float).reshape(N + 1, nx)
     x0 = problem.x0 if x0 is None else np.asarray(x0, dtype=float)
-    prim, dx, du = (np.abs(np.array(o)) for o in _kkt_function(problem)(X.T, U.T, Lam.T, x0))
+    prim, dx, du = (np.abs(np.array(o)) for o in (function or kkt_function(problem))(X.T, U.T, Lam.T, x0))
     p_stage = prim.max(axis=0)
     dx_stage = dx.max(axis=0)
     du_stage = du.max(axis=0) if nu > 0 else np.zeros(N)
