@@ -25,139 +25,29 @@ from eyehand_casadi.solvers.ddp import (
 )
 
 from eyehand_casadi.solvers.callbacks import IterationTable, replay
-from problems import nonconvex_problem
+from problems import (cartpole, lq_data, lq_kkt, lq_problem, nonconvex_problem, pendulum, riccati,
+                      sqrt_problem)
 
 METHODS = ("ddp", "ilqr")
+ENGINES = ("compiled", "numpy")
+
+
+@pytest.fixture(params=ENGINES)
+def backend(request):
+    """Every solve test runs with both DDP engines."""
+    return request.param
+
+
+def solve(backend, prob, U0=None, X0=None, callbacks=(), **options):
+    """solve_ddp with `backend`, checking that this engine is the one that ran."""
+    res = solve_ddp(prob, U0, X0, DDPOptions(**options), backend=backend, callbacks=callbacks)
+    assert res.info["backend"] == backend
+    return res
 
 
 # ------------------------------------------------------------------------------------------------
 # Problems
 # ------------------------------------------------------------------------------------------------
-def lq_data(nx=4, nu=2, N=20, seed=7):
-    """Random stable affine dynamics and a convex quadratic cost with cross and linear terms."""
-    rng = np.random.default_rng(seed)
-    A = rng.normal(size=(nx, nx))
-    A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))
-    B = rng.normal(size=(nx, nu))
-    c = 0.1 * rng.normal(size=nx)
-    M = rng.normal(size=(nx + nu, nx + nu))
-    W = M @ M.T + 0.5 * np.eye(nx + nu)  # joint [[Q, S^T], [S, R]] > 0
-    Q, S, R = W[:nx, :nx], W[nx:, :nx], W[nx:, nx:]
-    q, r = rng.normal(size=nx), rng.normal(size=nu)
-    Mf = rng.normal(size=(nx, nx))
-    Qf, qf = Mf @ Mf.T + np.eye(nx), rng.normal(size=nx)
-    x0 = rng.normal(size=nx)
-    return dict(A=A, B=B, c=c, Q=Q, S=S, R=R, q=q, r=r, Qf=Qf, qf=qf, x0=x0, N=N)
-
-
-def lq_problem(d):
-    nx, nu = d["B"].shape
-    x = ca.SX.sym("x", nx)
-    u = ca.SX.sym("u", nu)
-    f = ca.Function("f", [x, u], [ca.mtimes(d["A"], x) + ca.mtimes(d["B"], u) + d["c"]])
-    l = ca.Function("l", [x, u], [0.5 * ca.bilin(d["Q"], x, x) + 0.5 * ca.bilin(d["R"], u, u)
-                                  + ca.bilin(d["S"], u, x) + ca.dot(d["q"], x) + ca.dot(d["r"], u)])
-    lf = ca.Function("lf", [x], [0.5 * ca.bilin(d["Qf"], x, x) + ca.dot(d["qf"], x)])
-    return OptimalControlProblem(f, l, lf, d["x0"], d["N"])
-
-
-def riccati(d):
-    """Finite-horizon Riccati recursion for the affine-quadratic problem: u_k = K_k x_k + kff_k."""
-    A, B, c, Q, S, R, q, r = (d[k] for k in ("A", "B", "c", "Q", "S", "R", "q", "r"))
-    N = d["N"]
-    P, p = d["Qf"].copy(), d["qf"].copy()
-    Ks, kffs, Quus = [None] * N, [None] * N, [None] * N
-    for k in reversed(range(N)):
-        Pc_p = P @ c + p
-        Qxx = Q + A.T @ P @ A
-        Quu = R + B.T @ P @ B
-        Qux = S + B.T @ P @ A
-        Qx = q + A.T @ Pc_p
-        Qu = r + B.T @ Pc_p
-        K = -np.linalg.solve(Quu, Qux)
-        kff = -np.linalg.solve(Quu, Qu)
-        P = Qxx + Qux.T @ K
-        P = 0.5 * (P + P.T)
-        p = Qx + Qux.T @ kff
-        Ks[k], kffs[k], Quus[k] = K, kff, Quu
-    X = [d["x0"]]
-    U = []
-    for k in range(N):
-        U.append(Ks[k] @ X[-1] + kffs[k])
-        X.append(A @ X[-1] + B @ U[-1] + c)
-    return np.array(X), np.array(U), np.array(Ks), Quus
-
-
-def lq_kkt(d):
-    """The same LQ problem as one dense equality-constrained QP (a check of the Riccati reference)."""
-    A, B, c, Q, S, R, q, r = (d[k] for k in ("A", "B", "c", "Q", "S", "R", "q", "r"))
-    nx, nu = B.shape
-    N = d["N"]
-    nz = N * (nx + nu)  # z = (x_1..x_N, u_0..u_{N-1})
-    ix = lambda k: slice((k - 1) * nx, k * nx)  # x_k, k = 1..N
-    iu = lambda k: slice(N * nx + k * nu, N * nx + (k + 1) * nu)
-    H = np.zeros((nz, nz))
-    g = np.zeros(nz)
-    for k in range(N):
-        H[iu(k), iu(k)] += R
-        g[iu(k)] += r
-        if k == 0:
-            g[iu(0)] += S @ d["x0"]
-        else:
-            H[ix(k), ix(k)] += Q
-            H[iu(k), ix(k)] += S
-            H[ix(k), iu(k)] += S.T
-            g[ix(k)] += q
-    H[ix(N), ix(N)] += d["Qf"]
-    g[ix(N)] += d["qf"]
-    G = np.zeros((N * nx, nz))
-    h = np.zeros(N * nx)
-    for k in range(N):
-        rows = slice(k * nx, (k + 1) * nx)
-        G[rows, ix(k + 1)] = np.eye(nx)
-        G[rows, iu(k)] = -B
-        if k == 0:
-            h[rows] = A @ d["x0"] + c
-        else:
-            G[rows, ix(k)] = -A
-            h[rows] = c
-    kkt = np.block([[H, G.T], [G, np.zeros((N * nx, N * nx))]])
-    sol = np.linalg.solve(kkt, np.concatenate([-g, h]))[:nz]
-    X = np.vstack([d["x0"], sol[: N * nx].reshape(N, nx)])
-    return X, sol[N * nx:].reshape(N, nu)
-
-
-def pendulum(N=10, dt=0.1, target=2.0):
-    """Damped pendulum driven to an angle: sin/cos terms make DDP and iLQR differ."""
-    x = ca.SX.sym("x", 2)
-    u = ca.SX.sym("u", 1)
-    th, om = x[0], x[1]
-    om1 = om + dt * (-9.81 * ca.sin(th) - 0.1 * om + u[0])
-    f = ca.Function("f", [x, u], [ca.vertcat(th + dt * om1, om1)])
-    l = ca.Function("l", [x, u], [dt * (0.1 * u[0] ** 2 + 0.1 * (1 - ca.cos(th)) + 0.01 * om ** 2)])
-    lf = ca.Function("lf", [x], [10.0 * ((x[0] - target) ** 2 + 0.1 * x[1] ** 2)])
-    return OptimalControlProblem(f, l, lf, np.array([0.0, 0.0]), N)
-
-
-def cartpole(N=10, dt=0.05):
-    """Cart-pole with the control entering through cos(theta): h_uu, h_ux have dynamics terms."""
-    x = ca.SX.sym("x", 4)
-    u = ca.SX.sym("u", 1)
-    _, th, v, om = x[0], x[1], x[2], x[3]
-    mc, mp, ll, g = 1.0, 0.3, 0.5, 9.81
-    den = mc + mp * ca.sin(th) ** 2
-    force = u[0] * (1 + 0.2 * ca.sin(th)) + 0.02 * u[0] ** 2 * ca.cos(th)
-    acc = (force + mp * ca.sin(th) * (ll * om ** 2 - g * ca.cos(th))) / den
-    alp = (-force * ca.cos(th) - mp * ll * om ** 2 * ca.cos(th) * ca.sin(th)
-           + (mc + mp) * g * ca.sin(th)) / (ll * den)
-    xn = x + dt * ca.vertcat(v, om, acc, alp)
-    f = ca.Function("f", [x, u], [xn])
-    l = ca.Function("l", [x, u], [dt * (ca.sumsqr(x) + 2.0 * u[0] ** 2 + 0.3 * u[0] * x[1]
-                                         + 0.2 * ca.sin(x[0]) * u[0] ** 2)])
-    lf = ca.Function("lf", [x], [5 * ca.sumsqr(x - ca.DM([0.5, 0.1, 0, 0])) + 0.5 * ca.cos(x[1])])
-    return OptimalControlProblem(f, l, lf, np.array([0.1, 0.1, 0.0, -0.1]), N)
-
-
 def _arr(v):
     return np.array(v, dtype=float)
 
@@ -175,11 +65,11 @@ def test_riccati_reference_matches_dense_kkt():
 
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("regularization", ("quu", "vxx"))
-def test_lq_one_iteration_equals_riccati(method, regularization):
+def test_lq_one_iteration_equals_riccati(method, regularization, backend):
     d = lq_data()
     prob = lq_problem(d)
     Xr, Ur, Kr, Quus = riccati(d)
-    res = solve_ddp(prob, options=DDPOptions(method=method, regularization=regularization, max_iterations=1))
+    res = solve(backend, prob, method=method, regularization=regularization, max_iterations=1)
     assert res.iterations == 1
     assert res.status == "converged"  # the check after the single step finds k ~ 0
     assert res.info["log"][0]["alpha"] == 1.0
@@ -195,13 +85,13 @@ def test_lq_one_iteration_equals_riccati(method, regularization):
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_lq_expected_decrease_is_exact_for_a_partial_step(method):
+def test_lq_expected_decrease_is_exact_for_a_partial_step(method, backend):
     # The quadratic model is exact for an LQ problem, so actual = -alpha (dV1 + alpha dV2) for
     # every alpha, and a step alpha takes the fraction alpha of the way to the Riccati controls.
     d = lq_data()
     prob = lq_problem(d)
     _, Ur, _, _ = riccati(d)
-    res = solve_ddp(prob, options=DDPOptions(method=method, alphas=(0.3,), max_iterations=1))
+    res = solve(backend, prob, method=method, alphas=(0.3,), max_iterations=1)
     entry = res.info["log"][0]
     assert entry["accepted"] and entry["alpha"] == 0.3
     assert entry["actual"] == pytest.approx(entry["expected"], rel=1e-9)
@@ -344,11 +234,12 @@ def test_forward_pass_matches_per_stage_rollout():
 # ------------------------------------------------------------------------------------------------
 # Convergence rates, optimum, costates
 # ------------------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def pendulum_runs():
+@pytest.fixture(scope="module", params=ENGINES)
+def pendulum_runs(request):
+    backend = request.param
     prob = pendulum()
     opts = dict(tol_cost=1e-15, tol_grad=1e-12, tol_expected=1e-16)
-    return prob, {m: solve_ddp(prob, options=DDPOptions(method=m, **opts)) for m in METHODS}
+    return prob, {m: solve(backend, prob, method=m, **opts) for m in METHODS}
 
 
 def test_ddp_and_ilqr_reach_the_same_optimum(pendulum_runs):
@@ -389,6 +280,7 @@ def test_quadratic_convergence_of_ddp_and_linear_of_ilqr(pendulum_runs):
 
 
 def test_costates_are_adjoints_and_cost_sensitivities(pendulum_runs):
+    backend = pendulum_runs[1]["ddp"].info["backend"]
     prob, runs = pendulum_runs
     r = runs["ddp"]
     lam = r.costates
@@ -406,7 +298,7 @@ def test_costates_are_adjoints_and_cost_sensitivities(pendulum_runs):
         for s in (1, -1):
             p2 = pendulum()
             p2.x0 = prob.x0 + s * h * np.eye(prob.nx)[i]
-            Js.append(solve_ddp(p2, U0=r.U).cost)
+            Js.append(solve(backend, p2, U0=r.U).cost)
         grad[i] = (Js[0] - Js[1]) / (2 * h)
     np.testing.assert_allclose(lam[0], grad, rtol=1e-6, atol=1e-6)
 
@@ -414,29 +306,30 @@ def test_costates_are_adjoints_and_cost_sensitivities(pendulum_runs):
 # ------------------------------------------------------------------------------------------------
 # Warm starts
 # ------------------------------------------------------------------------------------------------
-def test_feasible_x0_is_the_same_as_u0_alone():
+def test_feasible_x0_is_the_same_as_u0_alone(backend):
     prob = pendulum()
     U0 = 0.3 * np.ones((prob.N, 1))
     X0, _ = prob.rollout(U0)
-    a = solve_ddp(prob, U0=U0)
-    b = solve_ddp(prob, U0=U0, X0=X0)
+    a = solve(backend, prob, U0=U0)
+    b = solve(backend, prob, U0=U0, X0=X0)
     assert a.iterations == b.iterations
     np.testing.assert_allclose(a.cost_history, b.cost_history, rtol=1e-12)
 
 
 def test_infeasible_x0_is_tracked_and_converges(pendulum_runs):
+    backend = pendulum_runs[1]["ddp"].info["backend"]
     prob, runs = pendulum_runs
     opt = runs["ddp"]
     rng = np.random.default_rng(5)
     X0 = opt.X + 0.05 * rng.normal(size=opt.X.shape)
-    res = solve_ddp(prob, U0=opt.U, X0=X0)
+    res = solve(backend, prob, U0=opt.U, X0=X0)
     assert res.info["initial_defect"] > 1e-3
     assert res.cost_history[0] == pytest.approx(prob.trajectory_cost(X0, opt.U), rel=1e-12)
     assert res.info["log"][0]["accepted"] and res.info["log"][0]["alpha"] == 1.0
     assert res.status == "converged"
     assert abs(res.cost - opt.cost) < 1e-8
     # The first step: backward pass about (X0, U0), then u = U0 + k + K (x - X0) from x0.
-    one = solve_ddp(prob, U0=opt.U, X0=X0, options=DDPOptions(max_iterations=1))
+    one = solve(backend, prob, U0=opt.U, X0=X0, max_iterations=1)
     d = prob.stage_derivatives(X0, opt.U)
     t = prob.terminal_derivatives(X0[-1])
     H = LagrangianHessian(prob.functions["lagrangian_hessian"], prob.nx, prob.nu)
@@ -453,28 +346,17 @@ def test_infeasible_x0_is_tracked_and_converges(pendulum_runs):
     # target): the first step must be accepted although the cost rises.
     X0 = np.tile([2.0, 0.0], (prob.N + 1, 1))
     X0[0] = prob.x0
-    res = solve_ddp(prob, U0=np.zeros((prob.N, 1)), X0=X0)
+    res = solve(backend, prob, U0=np.zeros((prob.N, 1)), X0=X0)
     assert res.info["log"][0]["accepted"] and res.info["log"][0]["actual"] < 0
     assert res.status == "converged" and abs(res.cost - opt.cost) < 1e-8
     # The optimum as a warm start needs no iteration.
-    again = solve_ddp(prob, U0=opt.U, X0=opt.X)
+    again = solve(backend, prob, U0=opt.U, X0=opt.X)
     assert again.status == "converged" and again.iterations == 0
 
 
 # ------------------------------------------------------------------------------------------------
 # Robustness and statuses
 # ------------------------------------------------------------------------------------------------
-def sqrt_problem():
-    """Double integrator whose terminal cost has sqrt(position): the full step goes negative."""
-    dt = 0.1
-    x = ca.SX.sym("x", 2)
-    u = ca.SX.sym("u", 1)
-    f = ca.Function("f", [x, u], [ca.vertcat(x[0] + dt * x[1], x[1] + dt * u[0])])
-    l = ca.Function("l", [x, u], [1e-3 * u[0] ** 2 + 1e-3 * x[1] ** 2 + 0.01 * ca.sqrt(x[0] + 0.5)])
-    lf = ca.Function("lf", [x], [10 * (ca.sqrt(x[0]) - 0.3) ** 2 + x[1] ** 2])
-    return OptimalControlProblem(f, l, lf, np.array([1.0, 0.0]), 10)
-
-
 def _assert_clean(res):
     assert res.status in STATUSES
     assert np.all(np.isfinite(res.X)) and np.all(np.isfinite(res.U)) and math.isfinite(res.cost)
@@ -484,9 +366,9 @@ def _assert_clean(res):
 
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("regularization", ("quu", "vxx"))
-def test_nan_rollouts_are_rejected_steps(method, regularization):
+def test_nan_rollouts_are_rejected_steps(method, regularization, backend):
     prob = sqrt_problem()
-    res = solve_ddp(prob, options=DDPOptions(method=method, regularization=regularization))
+    res = solve(backend, prob, method=method, regularization=regularization)
     _assert_clean(res)
     assert sum(g["n_nonfinite"] for g in res.info["log"] if "n_nonfinite" in g) > 0  # NaN happened
     assert res.status == "converged"
@@ -494,9 +376,9 @@ def test_nan_rollouts_are_rejected_steps(method, regularization):
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_failed_cholesky_raises_lambda_and_recovers(method):
+def test_failed_cholesky_raises_lambda_and_recovers(method, backend):
     prob = nonconvex_problem(0.5)
-    res = solve_ddp(prob, options=DDPOptions(method=method))
+    res = solve(backend, prob, method=method)
     _assert_clean(res)
     assert res.info["log"][0]["n_backward"] > 1  # the first factorisations failed
     assert res.status == "converged"
@@ -512,30 +394,30 @@ def test_failed_cholesky_raises_lambda_and_recovers(method):
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_regularization_limit_is_a_status(method):
+def test_regularization_limit_is_a_status(method, backend):
     prob = nonconvex_problem(0.5)
-    res = solve_ddp(prob, options=DDPOptions(method=method, lambda_max=1.0))
+    res = solve(backend, prob, method=method, lambda_max=1.0)
     _assert_clean(res)
     assert res.status == "regularization_limit"
     assert res.iterations == 0 and res.info["certificate_min_eig_quu"] < 0
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_saddle_point_ends_in_line_search_failure(method):
+def test_saddle_point_ends_in_line_search_failure(method, backend):
     # x0 = 0, u = 0 is stationary but a maximum in u: no step decreases the cost.
     prob = nonconvex_problem(0.0)
-    res = solve_ddp(prob, options=DDPOptions(method=method))
+    res = solve(backend, prob, method=method)
     _assert_clean(res)
     assert res.status == "line_search_failed"
     assert res.info["certificate_min_eig_quu"] < 0
-    res = solve_ddp(prob, options=DDPOptions(method=method, max_line_search_failures=2))
+    res = solve(backend, prob, method=method, max_line_search_failures=2)
     assert res.status == "line_search_failed" and res.iterations == 2
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_max_iterations_status(method):
+def test_max_iterations_status(method, backend):
     prob = pendulum()
-    res = solve_ddp(prob, options=DDPOptions(method=method, max_iterations=1))
+    res = solve(backend, prob, method=method, max_iterations=1)
     _assert_clean(res)
     assert res.status == "max_iterations"
     assert res.iterations == 1 and len(res.cost_history) == 2
@@ -548,10 +430,10 @@ def test_max_iterations_status(method):
 # ------------------------------------------------------------------------------------------------
 # Output: table, log, timings
 # ------------------------------------------------------------------------------------------------
-def test_iteration_table_log_and_timings():
+def test_iteration_table_log_and_timings(backend):
     prob = pendulum()
     lines = []
-    res = solve_ddp(prob, callbacks=(IterationTable(lines.append),))
+    res = solve(backend, prob, callbacks=(IterationTable(lines.append),))
     header = [ln for ln in lines if ln.lstrip().startswith("iter")]
     assert header and all(name in header[0] for name in ("cost", "expected", "actual", "alpha", "lambda", "grad", "time"))
     rows = [ln for ln in lines if ln[:5].strip().isdigit()]
@@ -573,3 +455,37 @@ def test_iteration_table_log_and_timings():
     replay_rows = [ln for ln in replayed if ln[:5].strip().isdigit()]
     assert [ln[:-9] for ln in replay_rows[1:]] == [ln[:-9] for ln in live_rows[1:]]  # all but the time column
     assert replay_rows[0].split()[:2] == live_rows[0].split()[:2]
+
+
+# ------------------------------------------------------------------------------------------------
+# The certificate
+# ------------------------------------------------------------------------------------------------
+def test_certificate_margin_of_lq_is_quu_relative_to_r(backend):
+    """LQ: Quu_k = R + B^T P_{k+1} B, so the margin is min_k lambda_min(R^-1/2 Quu_k R^-1/2) >= 1,
+    computed here from the Riccati recursion's own Quu."""
+    d = lq_data()
+    res = solve(backend, lq_problem(d))
+    assert res.status == "converged" and res.info["certificate_ok"]
+    _, _, _, Quus = riccati(d)
+    L = np.linalg.cholesky(d["R"])
+    Li = np.linalg.inv(L)
+    want = [np.linalg.eigvalsh(Li @ Q @ Li.T)[0] for Q in Quus]
+    assert res.info["certificate_margin"] == pytest.approx(min(want), rel=1e-9)
+    assert res.info["certificate_margin_stage"] == int(np.argmin(want))
+    assert res.info["certificate_margin"] >= 1.0 - 1e-12
+    # the smallest eigenvalue of Quu itself is another figure: that of the least weighted control
+    assert res.info["certificate_min_eig_quu"] == pytest.approx(min(np.linalg.eigvalsh(Q)[0] for Q in Quus), rel=1e-9)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_stopping_test_at_an_indefinite_point_is_not_converged(method, backend):
+    # x0 = 0, u = 0 is stationary with l_uu = -4: with the gradient test made trivial and counted
+    # at any lambda, the solver stops at once, but the certificate says it is no minimum.
+    res = solve(backend, nonconvex_problem(0.0), method=method, tol_grad=1e300, lambda_converged=1e300)
+    assert res.status == "not_certified" and not res.converged
+    assert not res.info["certificate_ok"] and res.info["certificate_min_eig_quu"] < 0
+    assert res.info["certificate_margin"] is None  # l_uu itself is indefinite there
+    assert "not a certified local minimum" in res.info["message"]
+    # the same test at the minimum is a converged, certified solve
+    ok = solve(backend, nonconvex_problem(0.5), method=method)
+    assert ok.status == "converged" and ok.info["certificate_margin"] > 0

@@ -22,6 +22,7 @@ from eyehand_casadi.solvers.ddp import (
 from eyehand_casadi.codegen import CodegenOptions
 from eyehand_casadi.solvers.ddp_compiled import build_compiled_iteration
 
+from problems import cartpole, sqrt_problem
 from problems import nonconvex_problem as nonconvex
 
 TOL = 1e-10
@@ -149,30 +150,6 @@ def test_solve_gives_the_same_iterates(eyehand, method, regularization):
 # ------------------------------------------------------------------------------------------------
 # Small problems: whole solves, statuses, fallbacks
 # ------------------------------------------------------------------------------------------------
-def cartpole(N=12, dt=0.05):
-    x = ca.SX.sym("x", 4)
-    u = ca.SX.sym("u", 1)
-    th, v, om = x[1], x[2], x[3]
-    den = 1.0 + 0.3 * ca.sin(th) ** 2
-    force = u[0] * (1 + 0.2 * ca.sin(th)) + 0.02 * u[0] ** 2 * ca.cos(th)
-    acc = (force + 0.3 * ca.sin(th) * (0.5 * om ** 2 - 9.81 * ca.cos(th))) / den
-    alp = (-force * ca.cos(th) - 0.15 * om ** 2 * ca.cos(th) * ca.sin(th) + 1.3 * 9.81 * ca.sin(th)) / (0.5 * den)
-    f = ca.Function("f", [x, u], [x + dt * ca.vertcat(v, om, acc, alp)])
-    l = ca.Function("l", [x, u], [dt * (ca.sumsqr(x) + 2.0 * u[0] ** 2 + 0.3 * u[0] * x[1])])
-    lf = ca.Function("lf", [x], [5 * ca.sumsqr(x - ca.DM([0.5, 0.1, 0, 0])) + 0.5 * ca.cos(x[1])])
-    return OptimalControlProblem(f, l, lf, np.array([0.1, 0.1, 0.0, -0.1]), N)
-
-
-def sqrt_problem():
-    """The full step of the first iteration has NaN rollouts (sqrt of a negative position)."""
-    x = ca.SX.sym("x", 2)
-    u = ca.SX.sym("u", 1)
-    f = ca.Function("f", [x, u], [ca.vertcat(x[0] + 0.1 * x[1], x[1] + 0.1 * u[0])])
-    l = ca.Function("l", [x, u], [1e-3 * u[0] ** 2 + 1e-3 * x[1] ** 2 + 0.01 * ca.sqrt(x[0] + 0.5)])
-    lf = ca.Function("lf", [x], [10 * (ca.sqrt(x[0]) - 0.3) ** 2 + x[1] ** 2])
-    return OptimalControlProblem(f, l, lf, np.array([1.0, 0.0]), 10)
-
-
 CASES = [
     ("cartpole", cartpole, {}),
     ("nonconvex", lambda: nonconvex(0.5), {}),                      # failed Cholesky, recovery

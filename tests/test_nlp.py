@@ -18,81 +18,9 @@ from eyehand_casadi.solvers.compare import DEFAULT_TOLERANCES, compare_solutions
 from eyehand_casadi.codegen import CodegenOptions
 from eyehand_casadi.solvers.nlp import NLPOptions, kkt_residuals, solve_nlp
 from eyehand_casadi.solvers.result import SolverResult
+from problems import LQ, swing_pendulum
 
 SOLVERS = ["ipopt", "fatrop"]
-
-
-# ------------------------------------------------------------------------------------------------
-# Linear-quadratic problem with cross terms, linear cost terms and an affine dynamics offset.
-class LQ:
-    def __init__(self, nx=4, nu=2, N=20, seed=7):
-        rng = np.random.default_rng(seed)
-        A = rng.normal(size=(nx, nx))
-        self.A = 0.95 * A / np.max(np.abs(np.linalg.eigvals(A)))
-        self.B = rng.normal(size=(nx, nu))
-        self.c = 0.1 * rng.normal(size=nx)
-        M = rng.normal(size=(nx + nu, nx + nu))
-        H = M @ M.T / (nx + nu) + 0.3 * np.eye(nx + nu)  # stage Hessian [[Q, S^T], [S, R]] > 0
-        self.Q, self.R, self.S = H[:nx, :nx], H[nx:, nx:], H[nx:, :nx]
-        self.q = rng.normal(size=nx)
-        self.r = rng.normal(size=nu)
-        Mf = rng.normal(size=(nx, nx))
-        self.Qf = Mf @ Mf.T / nx + np.eye(nx)
-        self.qf = rng.normal(size=nx)
-        self.x0 = rng.normal(size=nx)
-        self.N, self.nx, self.nu = N, nx, nu
-
-        x = ca.SX.sym("x", nx)
-        u = ca.SX.sym("u", nu)
-        f = ca.Function("f", [x, u], [ca.mtimes(self.A, x) + ca.mtimes(self.B, u) + self.c])
-        l = ca.Function("l", [x, u], [0.5 * ca.bilin(self.Q, x, x) + 0.5 * ca.bilin(self.R, u, u)
-                                      + ca.bilin(self.S, u, x) + ca.dot(self.q, x) + ca.dot(self.r, u)])
-        lf = ca.Function("lf", [x], [0.5 * ca.bilin(self.Qf, x, x) + ca.dot(self.qf, x)])
-        self.problem = OptimalControlProblem(f, l, lf, self.x0, N, name="lq")
-
-    def riccati(self):
-        """Finite-horizon Riccati recursion: optimal X, U, cost and V_x(x_k) = P_k x_k + p_k."""
-        A, B, c, N = self.A, self.B, self.c, self.N
-        P, p = self.Qf, self.qf
-        Ps, ps, Ks, ks = [None] * (N + 1), [None] * (N + 1), [None] * N, [None] * N
-        Ps[N], ps[N] = P, p
-        for k in reversed(range(N)):
-            pc = P @ c + p
-            Qxx = self.Q + A.T @ P @ A
-            Quu = self.R + B.T @ P @ B
-            Qux = self.S + B.T @ P @ A
-            qx = self.q + A.T @ pc
-            qu = self.r + B.T @ pc
-            K = -np.linalg.solve(Quu, Qux)
-            kff = -np.linalg.solve(Quu, qu)
-            P = Qxx + Qux.T @ K
-            P = 0.5 * (P + P.T)
-            p = qx + Qux.T @ kff
-            Ps[k], ps[k], Ks[k], ks[k] = P, p, K, kff
-        X = np.zeros((N + 1, self.nx))
-        U = np.zeros((N, self.nu))
-        X[0] = self.x0
-        for k in range(N):
-            U[k] = Ks[k] @ X[k] + ks[k]
-            X[k + 1] = A @ X[k] + B @ U[k] + c
-        cost = sum(0.5 * X[k] @ self.Q @ X[k] + 0.5 * U[k] @ self.R @ U[k] + U[k] @ self.S @ X[k]
-                   + self.q @ X[k] + self.r @ U[k] for k in range(N))
-        cost += 0.5 * X[N] @ self.Qf @ X[N] + self.qf @ X[N]
-        Vx = np.array([Ps[k] @ X[k] + ps[k] for k in range(N + 1)])
-        return X, U, float(cost), Vx
-
-
-def pendulum(N=15, x0=(0.3, 0.0), target=2.0, name="pendulum"):
-    """Damped pendulum, explicit Euler, dt = 0.1: swing to a large angle (sin strongly nonlinear)."""
-    dt, g_over_l, damping = 0.1, 9.81, 0.2
-    x = ca.SX.sym("x", 2)
-    u = ca.SX.sym("u", 1)
-    th, om = x[0], x[1]
-    f = ca.Function("f", [x, u], [ca.vertcat(th + dt * om,
-                                             om + dt * (-g_over_l * ca.sin(th) - damping * om + u[0]))])
-    l = ca.Function("l", [x, u], [0.5 * dt * (0.05 * u[0] ** 2 + 0.5 * (th - target) ** 2 + 0.01 * om ** 2)])
-    lf = ca.Function("lf", [x], [5.0 * ((th - target) ** 2 + 0.1 * om ** 2)])
-    return OptimalControlProblem(f, l, lf, np.array(x0, float), N, name=name)
 
 
 def single_shooting(problem, U_init):
@@ -121,7 +49,7 @@ def lq():
 
 @pytest.fixture(scope="module")
 def pend():
-    return pendulum()
+    return swing_pendulum()
 
 
 @pytest.fixture(scope="module")
@@ -176,7 +104,7 @@ def test_pendulum_matches_single_shooting(pend, pend_solutions, solver):
     assert X_ref[-1, 0] > 1.5
 
 
-def test_ipopt_and_fatrop_agree_on_pendulum(pend_solutions):
+def test_ipopt_and_fatrop_agree_on_swing_pendulum(pend_solutions):
     a, b = pend_solutions["ipopt"], pend_solutions["fatrop"]
     assert abs(a.cost - b.cost) <= 1e-6 * max(1.0, abs(a.cost))
     assert np.max(np.abs(a.U - b.U)) <= 1e-5
@@ -267,7 +195,7 @@ def test_compiled_externals_without_derivatives(tmp_path, pend_solutions):
     from eyehand_casadi.codegen import compile_functions
     from eyehand_casadi.ocp import COMPILED_FUNCTIONS
 
-    prob = pendulum(name="pendulum_compiled")
+    prob = swing_pendulum(name="pendulum_compiled")
     compiled, info = compile_functions({k: prob.functions[k] for k in COMPILED_FUNCTIONS}, prob.name,
                                        cache_dir=tmp_path, log=lambda m: None)
     if not info.compiled:
@@ -346,7 +274,7 @@ def test_compare_without_costates_skips_kkt(pend, pend_solutions):
 
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_verbose_prints_solver_table_silent_otherwise(capfd, solver):
-    prob = pendulum(N=5, name="pendulum_verbose")
+    prob = swing_pendulum(N=5, name="pendulum_verbose")
     solve_nlp(prob, solver=solver)
     out = capfd.readouterr()
     assert out.out.strip() == "" and out.err.strip() == ""

@@ -47,6 +47,27 @@ def _summary(res: SolverResult) -> dict[str, Any]:
     }
 
 
+def _note(a: SolverResult, b: SolverResult, cost_rel: float, tol: dict, kkt: dict | None, reasons: list) -> str:
+    """The verdict as a plain sentence (different local minima said with both costs)."""
+    Ja, Jb = float(a.cost), float(b.cost)
+    if not (cost_rel <= tol["cost_rel"]):
+        both = a.converged and b.converged
+        kkt_ok = kkt is None or (kkt["primal"] <= tol["kkt_primal"] and kkt["dual"] <= tol["kkt_dual"])
+        lower = a.solver if Ja < Jb else b.solver
+        costs = (f"{a.solver} cost {Ja:.12g}, {b.solver} cost {Jb:.12g} "
+                 f"(relative difference {cost_rel:.3e}); {lower} found the lower cost")
+        if both and kkt_ok:
+            return f"The two solvers reached different local minima: {costs}."
+        if not kkt_ok:
+            return (f"The solutions differ: {costs}. The {a.solver} solution is not a KKT point of "
+                    f"the NLP (primal {kkt['primal']:.2e}, dual {kkt['dual']:.2e} with its costates), "
+                    "so it is not a local minimum of this problem as reported.")
+        return f"The solvers reached different points, not both converged: {costs}."
+    if reasons:
+        return (f"Costs agree ({a.solver} {Ja:.12g}, {b.solver} {Jb:.12g}) but: " + "; ".join(reasons) + ".")
+    return f"Both solvers reach the same solution (cost {Ja:.12g} vs {Jb:.12g})."
+
+
 def compare_solutions(problem, ddp_result: SolverResult, nlp_result: SolverResult,
                       tolerances: dict[str, float] | None = None) -> dict[str, Any]:
     """A JSON-friendly report comparing two solutions (a = ddp_result, b = nlp_result).
@@ -111,26 +132,7 @@ def compare_solutions(problem, ddp_result: SolverResult, nlp_result: SolverResul
         warnings.append(f"ddp certificate: min eigenvalue of Q_uu is {cert:.3e} <= 0, "
                         "the ddp solution is not certified a strict local minimum")
 
-    if not (cost_rel <= tol["cost_rel"]):
-        both = a.converged and b.converged
-        kkt_ok = kkt is None or (kkt["primal"] <= tol["kkt_primal"] and kkt["dual"] <= tol["kkt_dual"])
-        lower = a.solver if Ja < Jb else b.solver
-        costs = (f"{a.solver} cost {Ja:.12g}, {b.solver} cost {Jb:.12g} "
-                 f"(relative difference {cost_rel:.3e}); {lower} found the lower cost")
-        if both and kkt_ok:
-            note = f"The two solvers reached different local minima: {costs}."
-        elif not kkt_ok:
-            note = (f"The solutions differ: {costs}. The {a.solver} solution is not a KKT point of "
-                    f"the NLP (primal {kkt['primal']:.2e}, dual {kkt['dual']:.2e} with its costates), "
-                    "so it is not a local minimum of this problem as reported.")
-        else:
-            note = f"The solvers reached different points, not both converged: {costs}."
-    elif reasons:
-        note = (f"Costs agree ({a.solver} {Ja:.12g}, {b.solver} {Jb:.12g}) but: "
-                + "; ".join(reasons) + ".")
-    else:
-        note = f"Both solvers reach the same solution (cost {Ja:.12g} vs {Jb:.12g})."
-
+    note = _note(a, b, cost_rel, tol, kkt, reasons)
     return {
         "problem": str(getattr(problem, "name", "")),
         "N": int(N), "nx": int(nx), "nu": int(nu),

@@ -1,0 +1,271 @@
+"""The package's structure: no import cycle, no module-level mutable state, short functions, one
+home per default and per choice list.
+
+Each test reads the package's sources (ast) or its imported modules; none runs a solver except
+the mutable-state check, which solves small problems to see that no module global changes.
+"""
+from __future__ import annotations
+
+import ast
+import copy
+import dataclasses
+import importlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import eyehand_casadi
+
+PACKAGE_DIR = Path(eyehand_casadi.__file__).resolve().parent
+MAX_FUNCTION_LINES = 100
+# Calls that change a dict, list or set in place.
+MUTATORS = {"append", "extend", "insert", "update", "setdefault", "pop", "popitem", "clear", "add", "discard",
+            "remove", "sort", "reverse", "__setitem__", "__delitem__"}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in sorted(PACKAGE_DIR.rglob("*.py")):
+        parts = path.relative_to(PACKAGE_DIR.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        out[name] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _trees() -> dict[str, ast.Module]:
+    return {name: ast.parse(path.read_text(), str(path)) for name, path in MODULES.items()}
+
+
+TREES = _trees()
+
+
+def _imported_modules(name: str, tree: ast.Module) -> set[str]:
+    """The package modules `name` imports anywhere (module level or inside functions)."""
+    package = name if MODULES[name].name == "__init__.py" else name.rsplit(".", 1)[0]
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            targets = [f"{mod}.{a.name}" if f"{mod}.{a.name}" in MODULES else mod for a in node.names]
+        else:
+            continue
+        out |= {t for t in targets if t in MODULES and t != name}
+    return out
+
+
+def test_import_graph_has_no_cycle():
+    graph = {name: _imported_modules(name, tree) for name, tree in TREES.items()}
+    assert graph["eyehand_casadi.pipeline"] >= {"eyehand_casadi.solvers.ddp"}  # the walk sees imports
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+
+    def visit(node, path):
+        state[node] = 1
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                cycle = path[path.index(nxt):] + [nxt]
+                pytest.fail("import cycle: " + " -> ".join(cycle))
+            if nxt not in state:
+                visit(nxt, path + [nxt])
+        state[node] = 2
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name, [name])
+
+
+def test_the_two_ddp_engines_do_not_import_each_other():
+    graph = {name: _imported_modules(name, tree) for name, tree in TREES.items()}
+    assert "eyehand_casadi.solvers.ddp" not in graph["eyehand_casadi.solvers.ddp_compiled"]
+    assert "eyehand_casadi.solvers.common" in graph["eyehand_casadi.solvers.ddp_compiled"]
+    assert "eyehand_casadi.solvers.common" in graph["eyehand_casadi.solvers.ddp"]
+
+
+def _module_level_names(tree: ast.Module) -> set[str]:
+    names = set()
+    for node in tree.body:
+        targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(node, ast.AnnAssign) else []
+        for t in targets:
+            if isinstance(t, ast.Name):
+                names.add(t.id)
+    return names
+
+
+def _mutable_globals(name: str) -> dict[str, object]:
+    module = importlib.import_module(name)
+    return {k: v for k, v in vars(module).items()
+            if k in _module_level_names(TREES[name]) and isinstance(v, (dict, list, set, bytearray))}
+
+
+def test_no_module_mutates_or_rebinds_its_globals():
+    problems = []
+    for name, tree in TREES.items():
+        mutable = set(_mutable_globals(name))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Global):
+                problems.append(f"{name}: `global {', '.join(node.names)}`")
+            elif isinstance(node, (ast.Assign, ast.AugAssign, ast.Delete)):
+                targets = node.targets if isinstance(node, (ast.Assign, ast.Delete)) else [node.target]
+                for t in targets:
+                    base = t.value if isinstance(t, ast.Subscript) else t if isinstance(node, ast.AugAssign) else None
+                    if isinstance(base, ast.Name) and base.id in mutable:
+                        problems.append(f"{name}:{node.lineno}: {base.id} changed in place")
+            elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                  and node.func.attr in MUTATORS and isinstance(node.func.value, ast.Name)
+                  and node.func.value.id in mutable):
+                problems.append(f"{name}:{node.lineno}: {node.func.value.id}.{node.func.attr}(...)")
+    assert problems == []
+
+
+def test_nothing_is_keyed_by_id():
+    calls = [f"{name}:{node.lineno}" for name, tree in TREES.items() for node in ast.walk(tree)
+             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "id"]
+    assert calls == []
+
+
+def test_module_globals_unchanged_by_solves(cache_dir):
+    """Solving with both DDP engines, the NLP and the search leaves every module-level dict, list
+    and set as it was (a cache or a setting kept in a module would change one)."""
+    from eyehand_casadi.codegen import CodegenOptions
+    from eyehand_casadi.search import Start, run_search
+    from eyehand_casadi.solvers.ddp import DDPSolver
+    from eyehand_casadi.solvers.nlp import NLPSolver
+    from problems import PROBLEMS
+
+    for name in MODULES:
+        importlib.import_module(name)
+    before = {name: copy.deepcopy(_mutable_globals(name)) for name in MODULES}
+    prob = PROBLEMS["pendulum"]()
+    solvers = [DDPSolver(prob, backend=be, codegen=CodegenOptions(cache_dir=str(cache_dir))) for be in ("compiled", "numpy")]
+    starts = [Start(f"s{i}", (), np.full((prob.N, prob.nu), 0.1 * i)) for i in range(3)]
+    for solver in solvers:
+        best, results = run_search(starts, solver.solve, workers=1, echo=lambda m: None)
+        assert results[best].converged
+    assert NLPSolver(prob, "ipopt").solve().converged
+    after = {name: _mutable_globals(name) for name in MODULES}
+    changed = [f"{name}.{key}" for name in MODULES for key in set(before[name]) | set(after[name])
+               if repr(before[name].get(key)) != repr(after[name].get(key))]
+    assert changed == []
+
+
+def test_no_function_is_longer_than_a_screenful():
+    long = [f"{name}.{node.name}: {node.end_lineno - node.lineno + 1} lines"
+            for name, tree in TREES.items() for node in ast.walk(tree)
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
+            and node.end_lineno - node.lineno + 1 > MAX_FUNCTION_LINES]
+    assert long == []
+
+
+# ------------------------------------------------------------------------------------------------
+# One home per default
+# ------------------------------------------------------------------------------------------------
+def _packaged_yaml() -> dict:
+    from eyehand_casadi.config import DEFAULT_CONFIG
+
+    return yaml.safe_load(DEFAULT_CONFIG.read_text())
+
+
+def test_model_and_scene_values_live_only_in_the_yaml():
+    from eyehand_casadi.config import load_config, model_parameters, scene
+    from eyehand_casadi.model.parameters import ModelParameters, Scene
+
+    for cls in (ModelParameters, Scene):
+        with_default = [f.name for f in dataclasses.fields(cls)
+                        if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING]
+        assert with_default == [], f"{cls.__name__} fields with a second default: {with_default}"
+    raw = _packaged_yaml()
+    cfg = load_config(None)
+    params = model_parameters(cfg)
+    for section in ("model", "cost"):
+        for key, value in raw[section].items():
+            assert getattr(params, key) == (pytest.approx(value) if isinstance(value, float) else value), key
+    assert scene(cfg).k0 == raw["scene"]["k0"]
+
+
+def test_solver_and_codegen_defaults_are_defined_once():
+    """The packaged YAML does not repeat a default of DDPOptions, NLPOptions or CodegenOptions,
+    and the loaded config takes exactly those defaults under the same names."""
+    from eyehand_casadi.config import OPTION_CLASSES, SCHEMA, load_config
+
+    raw, cfg = _packaged_yaml(), load_config(None)
+    for section, cls in OPTION_CLASSES:
+        names = {f.name: f.default for f in dataclasses.fields(cls)}
+        repeated = sorted(set(raw.get(section) or {}) & set(names))
+        assert repeated == [], f"{section}: {repeated} are defined in {cls.__name__} and again in default.yaml"
+        shared = [key for key in SCHEMA[section] if key in names]
+        assert shared, section
+        for key in shared:
+            assert cfg[section][key] == names[key], f"{section}.{key}"
+
+
+def test_config_options_build_the_solver_options_unchanged(default_cfg):
+    from eyehand_casadi.codegen import CodegenOptions
+    from eyehand_casadi.pipeline import codegen_options, ddp_options, nlp_options
+    from eyehand_casadi.solvers.common import DDPOptions
+    from eyehand_casadi.solvers.nlp import NLPOptions
+
+    assert ddp_options(default_cfg) == DDPOptions()
+    assert nlp_options(default_cfg) == NLPOptions()
+    assert codegen_options(default_cfg) == CodegenOptions()
+    cfg = copy.deepcopy(default_cfg)
+    cfg["solver"]["tol_grad"] = 1e-3
+    assert ddp_options(cfg, "ilqr") == DDPOptions(method="ilqr", tol_grad=1e-3)
+
+
+def _choice_lists() -> dict[str, tuple]:
+    from eyehand_casadi.model import parameters
+    from eyehand_casadi.model.belief import BELIEFS
+    from eyehand_casadi.solvers import common
+
+    return {"BELIEFS": BELIEFS, "METHODS": common.METHODS, "REGULARIZATIONS": common.REGULARIZATIONS,
+            "BACKENDS": common.BACKENDS, "NLP_SOLVERS": common.NLP_SOLVERS, "SOLVERS": common.SOLVERS,
+            "LATENCY_MODELS": parameters.LATENCY_MODELS, "LATENCY_NORMS": parameters.LATENCY_NORMS,
+            "PROPRIOCEPTIVE_CAPS": parameters.PROPRIOCEPTIVE_CAPS}
+
+
+def test_choice_lists_are_defined_once_and_imported():
+    from eyehand_casadi.config import SCHEMA
+
+    lists = _choice_lists()
+    uses = {"belief": "BELIEFS", "solver.name": "SOLVERS", "solver.regularization": "REGULARIZATIONS",
+            "solver.backend": "BACKENDS", "model.latency_model": "LATENCY_MODELS",
+            "model.latency_norm": "LATENCY_NORMS", "model.proprioceptive_cap": "PROPRIOCEPTIVE_CAPS"}
+    for key, list_name in uses.items():
+        spec = SCHEMA
+        for part in key.split("."):
+            spec = spec[part]
+        assert spec.choices is lists[list_name], key
+    # Nowhere else in the package is one of these lists typed out again.
+    wanted = {frozenset(v): k for k, v in lists.items()}
+    retyped = []
+    for name, tree in TREES.items():
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.Tuple, ast.List, ast.Set)) and len(node.elts) >= 2 and all(
+                    isinstance(e, ast.Constant) and isinstance(e.value, str) for e in node.elts):
+                key = frozenset(e.value for e in node.elts)
+                if key in wanted:
+                    retyped.append(f"{name}:{node.lineno} {wanted[key]}")
+    homes = {"eyehand_casadi.solvers.common:", "eyehand_casadi.model.parameters:"}
+    assert [r for r in retyped if not any(r.startswith(h) for h in homes)] == []
+
+
+def test_cli_choices_are_the_solver_lists(capsys):
+    from eyehand_casadi.cli import solve_main
+    from eyehand_casadi.solvers.common import SOLVERS
+
+    with pytest.raises(SystemExit):
+        solve_main(["--config", "x.yaml", "--solver", "newton"])
+    err = capsys.readouterr().err
+    assert all(repr(s) in err for s in SOLVERS)
+
