@@ -215,27 +215,27 @@ def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function) -> dic
     u = _sym_like(f, 1, "u")
     nx = x.size1()
     lam = type(x).sym("lam", nx)
-    fx = f(x, u)
-    lx = l(x, u)
+    f_val = f(x, u)
+    l_val = l(x, u)
     xf = _sym_like(lf, 0, "xN")
-    lfx = lf(xf)
+    lf_val = lf(xf)
 
-    f_x = ca.jacobian(fx, x)
-    f_u = ca.jacobian(fx, u)
-    l_xx, l_x = ca.hessian(lx, x)
-    l_uu, l_u = ca.hessian(lx, u)
-    l_ux = ca.jacobian(ca.gradient(lx, u), x)
-    lf_xx, lf_x = ca.hessian(lfx, xf)
-    lag = ca.dot(lam, fx) + lx
+    f_x = ca.jacobian(f_val, x)
+    f_u = ca.jacobian(f_val, u)
+    l_xx, l_x = ca.hessian(l_val, x)
+    l_uu, l_u = ca.hessian(l_val, u)
+    l_ux = ca.jacobian(ca.gradient(l_val, u), x)
+    lf_xx, lf_x = ca.hessian(lf_val, xf)
+    lag = ca.dot(lam, f_val) + l_val
     h_xx = ca.hessian(lag, x)[0]
     h_uu = ca.hessian(lag, u)[0]
     h_ux = ca.jacobian(ca.gradient(lag, u), x)
 
     dense = ca.densify
     fun = {}
-    fun["f"] = ca.Function("f", [x, u], [fx], ["x", "u"], ["x_next"])
-    fun["l"] = ca.Function("l", [x, u], [lx], ["x", "u"], ["l"])
-    fun["lf"] = ca.Function("lf", [xf], [lfx], ["x"], ["lf"])
+    fun["f"] = ca.Function("f", [x, u], [f_val], ["x", "u"], ["x_next"])
+    fun["l"] = ca.Function("l", [x, u], [l_val], ["x", "u"], ["l"])
+    fun["lf"] = ca.Function("lf", [xf], [lf_val], ["x"], ["lf"])
     for name, expr, args in [
         ("f_x", f_x, [x, u]), ("f_u", f_u, [x, u]), ("l_x", l_x, [x, u]), ("l_u", l_u, [x, u]),
         ("l_xx", l_xx, [x, u]), ("l_uu", l_uu, [x, u]), ("l_ux", l_ux, [x, u]),
@@ -244,7 +244,7 @@ def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function) -> dic
         fun[name] = ca.Function(name, args, [dense(expr)])
     fun["stage_derivatives"] = ca.Function(
         "stage_derivatives", [x, u],
-        [dense(e) for e in (fx, lx, f_x, f_u, l_x, l_u, l_xx, l_uu, l_ux)],
+        [dense(e) for e in (f_val, l_val, f_x, f_u, l_x, l_u, l_xx, l_uu, l_ux)],
         ["x", "u"], list(STAGE_OUTPUTS),
     )
     fun["lagrangian_hessian"] = ca.Function(
@@ -252,7 +252,7 @@ def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function) -> dic
         ["x", "u", "lam"], list(LAGRANGIAN_OUTPUTS),
     )
     fun["terminal_derivatives"] = ca.Function(
-        "terminal_derivatives", [xf], [lfx, dense(lf_x), dense(lf_xx)], ["x"], list(TERMINAL_OUTPUTS)
+        "terminal_derivatives", [xf], [lf_val, dense(lf_x), dense(lf_xx)], ["x"], list(TERMINAL_OUTPUTS)
     )
     return fun
 

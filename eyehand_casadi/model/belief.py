@@ -18,8 +18,8 @@ import numpy as np
 
 from . import layout
 
-NU = layout.N_UNCERTAIN  # 14 uncertain coordinates
-_TRIL = np.tril_indices(NU)  # packing order of the full representation (row-major lower triangle)
+N_UNC = layout.N_UNCERTAIN  # the covariance size: 14 uncertain coordinates (NU is the control size)
+_TRIL = np.tril_indices(N_UNC)  # packing order of the full representation (row-major lower triangle)
 
 
 class BeliefRepresentation:
@@ -72,7 +72,7 @@ def _posterior_scalar(h, w):
 
 class DiagonalBelief(BeliefRepresentation):
     name = "diagonal"
-    size = NU
+    size = N_UNC
 
     def pack_prior(self, variances14):
         return np.asarray(variances14, dtype=float).copy()
@@ -107,7 +107,7 @@ class IsotropicBelief(BeliefRepresentation):
         return v[:, 0].copy()
 
     def covariance(self, P):
-        return ca.diag(ca.repmat(P.T, 2, 1).reshape((NU, 1)))
+        return ca.diag(ca.repmat(P.T, 2, 1).reshape((N_UNC, 1)))
 
     def covariance_update(self, P, F, Q, W):
         Fd = ca.diag(F)
@@ -156,16 +156,16 @@ class FullBelief(BeliefRepresentation):
     matrix-level MX differentiation keeps the generated code at about 1 MB."""
 
     name = "full"
-    size = NU * (NU + 1) // 2
+    size = N_UNC * (N_UNC + 1) // 2
 
     def __init__(self):
         # Constant maps between the packed vector and vec(Sigma) (column-major), so that packing
         # and unpacking are single sparse products in SX and MX alike.
-        unpack = np.zeros((NU * NU, self.size))
-        pack = np.zeros((self.size, NU * NU))
+        unpack = np.zeros((N_UNC * N_UNC, self.size))
+        pack = np.zeros((self.size, N_UNC * N_UNC))
         for n, (i, j) in enumerate(zip(*_TRIL)):
-            unpack[i + NU * j, n] = unpack[j + NU * i, n] = 1.0
-            pack[n, i + NU * j] = 1.0
+            unpack[i + N_UNC * j, n] = unpack[j + N_UNC * i, n] = 1.0
+            pack[n, i + N_UNC * j] = 1.0
         self._unpack = ca.DM(ca.sparsify(ca.DM(unpack)))
         self._pack_map = ca.DM(ca.sparsify(ca.DM(pack)))
 
@@ -173,7 +173,7 @@ class FullBelief(BeliefRepresentation):
         return np.diag(np.asarray(variances14, dtype=float))[_TRIL].copy()
 
     def covariance(self, P):
-        return ca.reshape(ca.mtimes(self._unpack, P), NU, NU)
+        return ca.reshape(ca.mtimes(self._unpack, P), N_UNC, N_UNC)
 
     def _pack(self, S):
         return ca.mtimes(self._pack_map, ca.vec(S))
@@ -191,7 +191,7 @@ class FullBelief(BeliefRepresentation):
             L = ca.chol(S).T  # casadi's chol returns the upper factor R, S = R^T R
             Kt = _back_substitution(L.T, _forward_substitution(L, H))
         K = Kt.T
-        IK = ca.DM.eye(NU) - K
+        IK = ca.DM.eye(N_UNC) - K
         # Joseph form: Sigma' = (I-K) H (I-K)^T + K W K^T.  A sum of two congruences, so Sigma'
         # stays symmetric positive semidefinite in floating point, unlike H - H S^-1 H, which can
         # lose definiteness by cancellation; the explicit symmetrisation removes rounding asymmetry.
@@ -208,7 +208,7 @@ class FullBelief(BeliefRepresentation):
 
     @staticmethod
     def numpy_covariance(P: np.ndarray) -> np.ndarray:
-        S = np.zeros((NU, NU))
+        S = np.zeros((N_UNC, N_UNC))
         S[_TRIL] = P
         return S + np.tril(S, -1).T
 

@@ -186,14 +186,14 @@ def _linearize_kernel(f, l, nx, nu, method):
     x = ca.SX.sym("x", nx)
     u = ca.SX.sym("u", nu)
     z = ca.vertcat(x, u)
-    fv = f(x, u)
-    lv = l(x, u)
-    F = ca.jacobian(fv, z)
-    l_z = ca.densify(ca.gradient(lv, z))
-    H_l = ca.tril(ca.hessian(lv, z)[0])
+    f_val = f(x, u)
+    l_val = l(x, u)
+    F = ca.jacobian(f_val, z)
+    l_z = ca.densify(ca.gradient(l_val, z))
+    H_l = ca.tril(ca.hessian(l_val, z)[0])
     if method == "ddp":
         lam = ca.SX.sym("lam", nx)
-        H_lag = ca.tril(ca.hessian(ca.dot(lam, fv) + lv, z)[0])
+        H_lag = ca.tril(ca.hessian(ca.dot(lam, f_val) + l_val, z)[0])
         sp_H = H_lag.sparsity().unite(H_l.sparsity())
         T = ca.jacobian(_nz(ca.project(H_lag, sp_H)), lam)  # constant in lam: h_zz is linear in lam
         sp_T, T_nz = T.sparsity(), _nz(T)
@@ -202,7 +202,7 @@ def _linearize_kernel(f, l, nx, nu, method):
     lay = KernelLayout(nx, nu, F.sparsity(), sp_H, sp_T)
     data = ca.vertcat(_nz(F), l_z, _nz(ca.project(H_l, sp_H)), T_nz)
     assert data.numel() == lay.nd
-    kern["linearize"] = ca.Function("linearize", [x, u], [ca.densify(fv), data], ["x", "u"], ["f", "d"])
+    kern["linearize"] = ca.Function("linearize", [x, u], [ca.densify(f_val), data], ["x", "u"], ["f", "d"])
     return kern, lay, data
 
 
@@ -221,7 +221,7 @@ def _sweep_kernel(lay, data, regularization, value_update, fold_constants):
         d_used = d
     d_sym, d = d, d_used
     Fm = ca.SX(lay.sp_F, d[lay.o_F: lay.o_F + lay.nF])
-    fx, fu = Fm[:, :nx], Fm[:, nx:]
+    f_x, f_u = Fm[:, :nx], Fm[:, nx:]
     lz = d[lay.o_lz: lay.o_lz + nz]
     hn = d[lay.o_H: lay.o_H + lay.nH]
     if lay.nT:
@@ -238,8 +238,8 @@ def _sweep_kernel(lay, data, regularization, value_update, fold_constants):
     if regularization == "quu":
         Quu_r, Qux_r = Quu + mu_q * ca.SX.eye(nu), Qux
     else:
-        Quu_r = Quu + mu_v * ca.densify(ca.mtimes(fu.T, fu))
-        Qux_r = Qux + mu_v * ca.densify(ca.mtimes(fu.T, fx))
+        Quu_r = Quu + mu_v * ca.densify(ca.mtimes(f_u.T, f_u))
+        Qux_r = Qux + mu_v * ca.densify(ca.mtimes(f_u.T, f_x))
     Lc, inv, pivots = _cholesky(Quu_r, nu)
     fail = ca.SX(0)
     for p in pivots:
@@ -267,9 +267,9 @@ def _sweep_kernel(lay, data, regularization, value_update, fold_constants):
 def _terminal_kernel(lf, nx):
     """lf, lf_x, lf_xx at x_N."""
     xN = ca.SX.sym("xN", nx)
-    lfv = lf(xN)
-    lf_xx, lf_x = ca.hessian(lfv, xN)
-    return ca.Function("terminal", [xN], [lfv, ca.densify(lf_x), ca.densify(lf_xx)],
+    lf_val = lf(xN)
+    lf_xx, lf_x = ca.hessian(lf_val, xN)
+    return ca.Function("terminal", [xN], [lf_val, ca.densify(lf_x), ca.densify(lf_xx)],
                        ["x"], ["lf", "lf_x", "lf_xx"])
 
 
