@@ -1,9 +1,9 @@
 """Loading and validating configuration files.
 
 A config is YAML with the sections of `configs/default.yaml`.  Model and scene values live only
-there; the solver and code-generation numerics not set there take the defaults of their options
-classes (`OPTION_DEFAULTS`: DDPOptions, NLPOptions, CodegenOptions, under the same names).  Every key is checked against
-SCHEMA: unknown keys (with a did-you-mean), wrong types and out-of-range values raise a
+there; the solver and code-generation numerics it does not set take the defaults of their options
+classes (`OPTION_CLASSES`: DDPOptions, NLPOptions, CodegenOptions, under the same names).  Every
+key is checked against SCHEMA: unknown keys (with a did-you-mean), wrong types and out-of-range values raise a
 `ConfigError` with a one-line message naming the dotted key and what was expected.  Keys missing
 from a file take the default config's values, so a file may hold only what it changes.
 """

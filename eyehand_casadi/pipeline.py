@@ -36,8 +36,13 @@ def log(msg: str):
     print(msg, flush=True)
 
 
-def build(cfg: dict, echo=log) -> tuple[EyeHandProblem, BuildInfo]:
-    """The eye-hand problem of a config, with its derivatives compiled (or cached) when enabled."""
+def warn(msg: str):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def build(cfg: dict, echo=log, warn=warn) -> tuple[EyeHandProblem, BuildInfo]:
+    """The eye-hand problem of a config, with its derivatives compiled (or cached) when enabled;
+    progress through `echo`, compiler warnings through `warn`."""
     t0 = time.perf_counter()
     params = config_mod.model_parameters(cfg)
     scene = config_mod.scene(cfg)
@@ -53,7 +58,7 @@ def build(cfg: dict, echo=log) -> tuple[EyeHandProblem, BuildInfo]:
                  "(minutes the first time, cached afterwards)")
         compiled, info = compile_functions(
             per_stage, problem.ocp.name, compiler=cg.compiler, flags=flags,
-            cache_dir=cg.cache_dir, log=lambda m: print(m, file=sys.stderr, flush=True),
+            cache_dir=cg.cache_dir, log=warn,
         )
         problem.ocp.use_functions(compiled)
     else:
@@ -156,11 +161,10 @@ def ddp_options(cfg: dict, method: str | None = None) -> DDPOptions:
     return DDPOptions(method=method or sv["name"], **{k: v for k, v in sv.items() if k in names and k != "method"})
 
 
-def ddp_solver(cfg: dict, problem: EyeHandProblem, method: str | None = None, echo=log) -> DDPSolver:
+def ddp_solver(cfg: dict, problem: EyeHandProblem, method: str | None = None, echo=log, warn=warn) -> DDPSolver:
     """The DDP solver of a config, built once (its compiled iteration built or loaded here, before
     the search forks its workers, so every start uses it)."""
-    solver = DDPSolver(problem.ocp, ddp_options(cfg, method), ddp_backend(cfg), codegen_options(cfg),
-                       log=lambda m: print(m, file=sys.stderr, flush=True))
+    solver = DDPSolver(problem.ocp, ddp_options(cfg, method), ddp_backend(cfg), codegen_options(cfg), log=warn)
     if ddp_backend(cfg) == "compiled":
         if solver.backend != "compiled":
             echo("compiled DDP iteration: not available for this problem; the numpy reference runs")
