@@ -1,39 +1,118 @@
-"""Command-line entry points: `eyehand-solve` and `eyehand-compare`.
+"""Command-line entry points: `eyehand-solve` and `eyehand-compare`, built on eyehand_casadi.api.
 
-User mistakes (config errors, unreadable files) end with one line `error: ...` and exit code 2;
-no traceback.  Anything else is a bug and shows its traceback.
+Exit codes (also in --help and the README):
+  0  success (solve: converged; compare: the solvers agree)
+  1  the solver did not converge / the solvers do not agree
+  2  a mistake in the config, the command line or --out: one line `error: <key>: <what was expected>`
+  3  an internal error (a bug): one line `internal error: ...`; the traceback goes to traceback.txt
+     of the run directory, or to stderr with --debug
 """
 from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
+import traceback
 
-from .config import ConfigError, load_config
+from .config import ConfigError
+from .io import OutputError
 from .solvers.common import NLP_SOLVERS, SOLVERS
 
+EXIT_OK = 0
+EXIT_NOT_CONVERGED = 1
 EXIT_USAGE = 2
+EXIT_INTERNAL = 3
+EXIT_INTERRUPTED = 130
+
+EXIT_CODES_HELP = """exit codes:
+  0  success (eyehand-solve: converged; eyehand-compare: the solvers agree)
+  1  the solver did not converge (eyehand-compare: the solvers do not agree)
+  2  a mistake in the config, the command line or --out: one line "error: <key>: <what was expected>"
+  3  internal error (a bug): one line "internal error: ..."; the traceback is in traceback.txt of the
+     run directory (or on stderr with --debug)
+
+output directory: a run is written into a fresh sibling of --out and renamed into place when
+complete; an existing non-empty --out is refused unless --overwrite replaces it."""
+
+
+def one_line(text: str) -> str:
+    """`text` with line breaks and other control characters escaped: a message stays one line."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in str(text))
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line `error: <argument>: <what>` and exit 2."""
+
+    def error(self, message):
+        message = one_line(message)
+        if message.startswith("argument "):
+            message = message[len("argument "):]
+            arg, _, what = message.partition(": ")
+            message = f"{arg}: {what}"
+        elif message.startswith("the following arguments are required: "):
+            message = f"{message.split(': ', 1)[1]}: required"
+        elif message.startswith("unrecognized arguments: "):
+            message = f"{message.split(': ', 1)[1]}: unrecognized argument"
+        else:
+            message = f"command line: {message}"
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(EXIT_USAGE)
 
 
 def _common_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=prog, description=description)
+    ap = _Parser(prog=prog, description=description, epilog=EXIT_CODES_HELP,
+                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", required=True, help="YAML config file (see configs/default.yaml)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a config key, e.g. --set horizon.N=100 (repeatable)")
+                    help="override a config key, e.g. --set horizon.N=100 (repeatable); a mapping for a "
+                         "section is merged into it: --set 'horizon={N: 100}'")
     ap.add_argument("--out", default=None, help="output directory (default: runs/<config name>-<timestamp>)")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out")
     ap.add_argument("--quiet", action="store_true", help="no iteration table")
+    ap.add_argument("--debug", action="store_true", help="on an internal error, print the traceback")
     return ap
 
 
-def _load(args) -> dict:
+def _overrides(args) -> list[str]:
     overrides = list(args.overrides)
     if getattr(args, "solver", None):
         overrides.append(f"solver.name={args.solver}")
     if getattr(args, "quiet", False):
         overrides.append("solver.verbose=0")
-    cfg = load_config(args.config, overrides)
-    if args.out is not None:
-        cfg["output"]["dir"] = args.out
-    return cfg
+    return overrides
+
+
+def _internal_error(e: BaseException, debug: bool) -> int:
+    """One line on stderr; the traceback in the failed run's directory (api.solve puts it there and
+    sets e.run_dir), else in a temporary file, or on stderr with --debug."""
+    text = "".join(traceback.format_exception(type(e), e, e.__traceback__))
+    summary = one_line(f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}")[:300]
+    if debug:
+        print(text, file=sys.stderr, end="")
+        where = "traceback above"
+    else:
+        path = getattr(e, "traceback_file", None)
+        if path is None:
+            with tempfile.NamedTemporaryFile("w", prefix="eyehand-traceback-", suffix=".txt", delete=False) as fh:
+                fh.write(text)
+                path = fh.name
+        where = f"traceback in {path}; --debug prints it"
+    print(f"internal error: {summary} ({where})", file=sys.stderr)
+    return EXIT_INTERNAL
+
+
+def _run(args, body) -> int:
+    """body() -> exit code, with the user-error / internal-error / interrupt policy of the CLI."""
+    try:
+        return body()
+    except (ConfigError, OutputError) as e:
+        print(f"error: {one_line(e)}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as e:  # a bug: say so in one line, keep the traceback
+        return _internal_error(e, args.debug)
 
 
 def solve_main(argv=None) -> int:
@@ -43,20 +122,16 @@ def solve_main(argv=None) -> int:
     ap.add_argument("--animate", action="store_true", help="also write the animation (GIF, or MP4 with ffmpeg)")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
     args = ap.parse_args(argv)
-    try:
-        cfg = _load(args)
-        if args.animate:
-            cfg["output"]["animate"] = True
-        if args.no_figures:
-            cfg["output"]["figures"] = False
-        from .pipeline import run_solve
 
-        run = run_solve(cfg, args.config)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return EXIT_USAGE
-    print(f"wrote {run.out_dir}/summary.json, solution.npz, config.yaml")
-    return 0 if run.result.converged else 1
+    def body():
+        from . import api
+
+        run = api.solve(args.config, overrides=_overrides(args), out=args.out, overwrite=args.overwrite,
+                        figures=False if args.no_figures else None, animate=True if args.animate else None)
+        print(f"wrote {run.out_dir}/summary.json, solution.npz, config.yaml")
+        return EXIT_OK if run.converged else EXIT_NOT_CONVERGED
+
+    return _run(args, body)
 
 
 def compare_main(argv=None) -> int:
@@ -65,15 +140,15 @@ def compare_main(argv=None) -> int:
                     help="NLP solvers to compare with (default: ipopt)")
     ap.add_argument("--no-cold", action="store_true", help="skip the cold NLP solves; only KKT check and polish")
     args = ap.parse_args(argv)
-    try:
-        cfg = _load(args)
-        from .pipeline import run_compare
 
-        report = run_compare(cfg, args.config, solvers=tuple(args.solvers), cold=not args.no_cold)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return EXIT_USAGE
-    return 0 if report.get("agree") else 1
+    def body():
+        from . import api
+
+        report = api.compare(args.config, overrides=_overrides(args), out=args.out, overwrite=args.overwrite,
+                             solvers=tuple(args.solvers), cold=not args.no_cold)
+        return EXIT_OK if report.get("agree") else EXIT_NOT_CONVERGED
+
+    return _run(args, body)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -10,7 +10,10 @@ with os.replace (atomic on one file system), and its SHA-256 is recorded in a ma
 the same way after it.  A cached library is used only when its manifest exists and its hash
 matches, so neither a build killed midway nor two processes building at once can leave a broken
 library that is later loaded; a library that fails the check or fails to load is rebuilt.
-With no working compiler, the symbolic functions are returned with a one-line warning.
+A fresh library is loaded and evaluated against the symbolic functions before it is published,
+so a compiler that "succeeds" without building one (`/bin/true`, `-E`) is never cached.  With no
+working compiler or any failure of the build, the symbolic functions are returned with a
+one-line warning.  Build directories and temporary files left by killed processes are removed.
 """
 from __future__ import annotations
 
@@ -27,8 +30,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
-from .io import write_bytes_atomic
+from .io import remove_stale, write_bytes_atomic
 
 
 @dataclass
@@ -87,7 +91,10 @@ def default_cache_dir() -> Path:
 
 def compiler_identity(compiler: str) -> str | None:
     """The first line of `compiler --version`, or None if the compiler cannot be run."""
-    argv = shlex.split(compiler)
+    try:
+        argv = shlex.split(compiler)
+    except ValueError:  # unbalanced quotes
+        return None
     if not argv or shutil.which(argv[0]) is None:
         return None
     try:
@@ -131,9 +138,27 @@ def _valid_entry(lib: Path, manifest: Path) -> bool:
         return False
 
 
+def _check_library(functions: dict[str, ca.Function], lib: Path):
+    """Raise RuntimeError unless `lib` loads and its functions evaluate as the symbolic ones do
+    (at one fixed input, relative 1e-6: any optimisation flag agrees far closer)."""
+    try:
+        loaded = _load(functions, lib)
+    except RuntimeError:
+        raise RuntimeError("the built library does not load (are codegen.flags those of a shared library?)")
+    for fname, fun in functions.items():
+        args = [ca.DM(np.linspace(0.1, 0.9, fun.numel_in(i)).reshape(fun.size_in(i), order="F"))
+                for i in range(fun.n_in())]
+        want, got = fun.call(args), loaded[fname].call(args)
+        for a, b in zip(want, got):
+            a, b = np.array(a, dtype=float), np.array(b, dtype=float)
+            if not np.allclose(a, b, rtol=1e-6, atol=1e-9 * max(1.0, float(np.nanmax(np.abs(a), initial=0.0))),
+                               equal_nan=True):
+                raise RuntimeError(f"the built library evaluates {fname} differently from CasADi")
+
+
 def _build(functions: dict[str, ca.Function], name: str, compiler: str, flags: str, lib: Path, manifest: Path, meta: dict):
     lib.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=f"{name}-build-", dir=lib.parent) as tmp:
+    with tempfile.TemporaryDirectory(prefix=f"{name}-build-{os.getpid()}-", dir=lib.parent) as tmp:
         cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         for fun in functions.values():
             cg.add(fun)
@@ -145,6 +170,9 @@ def _build(functions: dict[str, ca.Function], name: str, compiler: str, flags: s
         if res.returncode != 0:
             err = (res.stderr or res.stdout).strip().splitlines()
             raise RuntimeError(f"{shlex.join(cmd[:1])} failed: {err[0] if err else 'no message'}")
+        if not out.is_file():
+            raise RuntimeError(f"{shlex.join(cmd[:1])} wrote no library")
+        _check_library(functions, out)
         # Move the finished library into place first, then the manifest that vouches for it: a
         # reader that finds a manifest always finds the library it describes.
         os.replace(out, lib)
@@ -163,18 +191,30 @@ def compile_functions(
     """Compiled versions of `functions` (same names and signatures) and how they were obtained."""
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     cache = Path(cache_dir) if cache_dir else default_cache_dir()
+    remove_stale(cache, ("*-build-*", ".*.tmp*"))
     comp_id = compiler_identity(compiler)
     if comp_id is None:
         msg = f"warning: C compiler {compiler!r} not found; evaluating derivatives with CasADi's virtual machine (slower)"
         log(msg)
         return dict(functions), BuildInfo(False, False, 0.0, 0.0, None, None, compiler, flags, msg)
-    key = cache_key(functions, comp_id, flags)
+    try:
+        key = cache_key(functions, comp_id, flags)
+        shlex.split(flags)
+    except ValueError as e:  # unbalanced quotes in the flags
+        msg = f"warning: code generation failed (flags {flags!r}: {e}); evaluating derivatives with CasADi's virtual machine"
+        log(msg)
+        return dict(functions), BuildInfo(False, False, 0.0, 0.0, None, None, compiler, flags, msg)
     lib = cache / f"{name}-{key[:20]}.so"
     manifest = lib.with_suffix(".json")
     meta = {"name": name, "key": key, "compiler": comp_id, "flags": flags, "casadi": ca.__version__,
             "functions": sorted(functions)}
 
-    if _valid_entry(lib, manifest):
+    try:
+        valid = _valid_entry(lib, manifest)
+        exists = lib.exists()
+    except OSError:  # cache_dir below a file, unreadable
+        valid = exists = False
+    if valid:
         t0 = time.perf_counter()
         try:
             loaded = _load(functions, lib)
@@ -182,18 +222,24 @@ def compile_functions(
                                      "cached library loaded")
         except RuntimeError:
             log(f"warning: cached library {lib} failed to load; rebuilding")
-    elif lib.exists():
+    elif exists:
         log(f"warning: cached library {lib} does not match its manifest; rebuilding")
 
     t0 = time.perf_counter()
     try:
         _build(functions, name, compiler, flags, lib, manifest, meta)
-    except (RuntimeError, OSError) as e:
-        msg = f"warning: code generation failed ({e}); evaluating derivatives with CasADi's virtual machine"
+    except (RuntimeError, OSError, ValueError) as e:
+        why = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        msg = f"warning: code generation failed ({why}); evaluating derivatives with CasADi's virtual machine"
         log(msg)
         return dict(functions), BuildInfo(False, False, time.perf_counter() - t0, 0.0, None, key, compiler, flags, msg)
     build_time = time.perf_counter() - t0
     t1 = time.perf_counter()
-    loaded = _load(functions, lib)
+    try:
+        loaded = _load(functions, lib)
+    except RuntimeError as e:  # replaced meanwhile by something that does not load
+        msg = f"warning: code generation failed ({str(e).strip().splitlines()[-1][:120]}); evaluating with CasADi's virtual machine"
+        log(msg)
+        return dict(functions), BuildInfo(False, False, build_time, 0.0, None, key, compiler, flags, msg)
     return loaded, BuildInfo(True, False, build_time, time.perf_counter() - t1, str(lib), key, comp_id, flags,
                              f"compiled in {build_time:.1f} s")

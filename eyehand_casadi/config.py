@@ -12,6 +12,11 @@ from __future__ import annotations
 import copy
 import difflib
 import math
+import os
+import re
+import reprlib
+import shlex
+import stat
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Callable
@@ -29,8 +34,40 @@ from .solvers.nlp import NLPOptions
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "data" / "default.yaml"
 
 
+# A config file is a few kB; anything much larger (or a device like /dev/zero) is not one.
+MAX_CONFIG_BYTES = 1 << 20
+# Integers of a config count steps, iterations or processes; past this they are a mistake (and a
+# 5000-digit integer cannot even be printed: Python limits int-to-str conversion to 4300 digits).
+MAX_INT = 10**9
+# Every number of the config is a physical scale, a weight or a tolerance: outside this range it
+# overflows (or underflows to 0) once squared in a variance or a cost.
+MAX_MAGNITUDE = 1e12
+
+
 class ConfigError(ValueError):
     """A mistake in the user's configuration: shown as one line, exit code 2."""
+
+
+_SHORT = reprlib.Repr()
+_SHORT.maxstring = 60
+_SHORT.maxother = 60
+_SHORT.maxlist = 6
+_SHORT.maxlevel = 3
+
+
+def clip(text: str, n: int = 80) -> str:
+    """A message's prose (e.g. a parser's complaint) cut to n characters, on one line."""
+    text = show(str(text))[1:-1] if not str(text).isprintable() else str(text)
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def show(value) -> str:
+    """A short, one-line repr of a user's value for an error message (whatever its size or depth)."""
+    try:
+        text = _SHORT.repr(value)
+    except (ValueError, RecursionError):  # an int with more digits than Python prints
+        text = f"<{type(value).__name__} too large to print>"
+    return text.encode("unicode_escape").decode("ascii") if not text.isprintable() else text
 
 
 @dataclass(frozen=True)
@@ -41,51 +78,72 @@ class Field:
     choices: tuple[str, ...] = ()
 
 
-def _pos(x):
-    return x > 0
+def between(lo: float, hi: float, what: str, lo_open: bool = False) -> Field:
+    """A float in [lo, hi] ((lo, hi] with lo_open): a range outside which the value makes no sense."""
+    if lo_open:
+        return Field("float", lambda x: lo < x <= hi, f"{what} in ({lo:g}, {hi:g}]")
+    return Field("float", lambda x: lo <= x <= hi, f"{what} in [{lo:g}, {hi:g}]")
 
 
-def _nonneg(x):
-    return x >= 0
-
-
-POS = Field("float", _pos, "a number > 0")
-NONNEG = Field("float", _nonneg, "a number >= 0 (a variance or weight cannot be negative)")
-POSVAR = Field("float", _pos, "a variance > 0")
+# Generic kinds bound the magnitude (MAX_MAGNITUDE); the physical ranges below are narrower.
+POS = Field("float", lambda x: 1.0 / MAX_MAGNITUDE <= x <= MAX_MAGNITUDE,
+            f"a number > 0 (from {1 / MAX_MAGNITUDE:g} to {MAX_MAGNITUDE:g})")
+NONNEG = Field("float", lambda x: 0 <= x <= MAX_MAGNITUDE,
+               f"a number >= 0 (a variance or weight cannot be negative), at most {MAX_MAGNITUDE:g}")
+POSVAR = Field("float", lambda x: 1e-20 <= x <= 1e6, "a variance > 0 (from 1e-20 to 1e6)")
+NOISE_STD = between(0.0, 10.0, "a noise std per sqrt(s) in scene widths")
+LENGTH = between(1e-9, 10.0, "a length in scene widths")
+TIME = between(1e-6, 60.0, "a time in seconds")
+WEIGHT = between(0.0, 1e8, "a weight")
+POS_WEIGHT = between(1e-8, 1e8, "a weight")
+TOLERANCE = Field("float", lambda x: 0 <= x < 1, "a tolerance in [0, 1)")
+POS_TOLERANCE = Field("float", lambda x: 0 < x < 1, "a tolerance in (0, 1)")
 POINT = Field("point", lambda p: all(0.0 <= c <= 1.0 for c in p), "a point [x, y] inside the unit-square scene")
 
+
+def _shell_words(s: str) -> bool:
+    try:
+        shlex.split(s)
+        return True
+    except ValueError:
+        return False
+
+
+def _command(s: str) -> bool:
+    return _shell_words(s) and bool(shlex.split(s))
+
 SCHEMA: dict[str, Any] = {
-    "seed": Field("int", _nonneg, "an integer >= 0"),
+    "seed": Field("int", lambda n: 0 <= n < 2**32, "an integer from 0 to 2**32 - 1"),
     "horizon": {
-        "tau": POS,
-        "N": Field("int", lambda n: n >= 2, "an integer >= 2"),
+        "tau": between(1e-4, 1.0, "a time step in seconds"),
+        "N": Field("int", lambda n: 2 <= n <= 100_000, "an integer from 2 to 100000"),
     },
     "belief": Field("str", choices=BELIEFS),
     "model": {
         "latency_model": Field("str", choices=LATENCY_MODELS),
-        "latency_speed": POS,
-        "alpha_k": NONNEG,
-        "norm_eps": POS,
+        "latency_speed": between(1e-6, 1e3, "an eye speed in scene widths per second"),
+        "alpha_k": between(0.0, 1e9, "a rate"),
+        "norm_eps": LENGTH,
         "latency_norm": Field("str", choices=LATENCY_NORMS),
-        "sigma_h": NONNEG,
-        "sigma_c": NONNEG,
+        "sigma_h": NOISE_STD,
+        "sigma_c": NOISE_STD,
         "sigma_o": POSVAR,
-        "eta": NONNEG,
-        "l_d": POS,
-        "distance_eps": POS,
-        "delay_amplitude": NONNEG,
-        "mu": NONNEG,
-        "l_k": POS,
+        "eta": between(0.0, 10.0, "a radius in scene widths"),
+        "l_d": LENGTH,
+        "distance_eps": LENGTH,
+        "delay_amplitude": between(0.0, 1e6, "a noise density"),
+        "mu": between(0.0, 60.0, "a time in seconds"),
+        "l_k": TIME,
         "sigma_p": POSVAR,
         "proprioceptive_cap": Field("str", choices=PROPRIOCEPTIVE_CAPS),
     },
     "cost": {
-        "action_weight": POS,
-        "eye_action_weight": POS,
-        "obstacle_weight": NONNEG,
+        "action_weight": POS_WEIGHT,
+        "eye_action_weight": POS_WEIGHT,
+        "obstacle_weight": WEIGHT,
         "obstacle_variance": POSVAR,
         "obstacle_substeps": Field("int", lambda n: 1 <= n <= 16, "an integer from 1 to 16"),
-        "target_weight": NONNEG,
+        "target_weight": WEIGHT,
     },
     "scene": {
         "hand1_start": POINT,
@@ -94,26 +152,28 @@ SCHEMA: dict[str, Any] = {
         "target": POINT,
         "gates": {"left": Field("gate"), "right": Field("gate")},
         "obstacle_size": Field("float", lambda x: 0 < x < 0.25, "a number in (0, 0.25)"),
-        "k0": NONNEG,
+        "k0": between(0.0, 60.0, "a time in seconds"),
     },
     "prior": {
-        "hand_variance": POSVAR,
-        "target_variance": POSVAR,
-        "obstacle_variance": POSVAR,
+        "hand_variance": between(1e-20, 1.0, "a variance in squared scene widths"),
+        "target_variance": between(1e-20, 1.0, "a variance in squared scene widths"),
+        "obstacle_variance": between(1e-20, 1.0, "a variance in squared scene widths"),
     },
     "solver": {
         "name": Field("str", choices=SOLVERS),
-        "max_iterations": Field("int", lambda n: n >= 1, "an integer >= 1"),
-        "tol_expected": NONNEG,
-        "tol_cost": NONNEG,
-        "tol_grad": NONNEG,
+        "max_iterations": Field("int", lambda n: 1 <= n <= 100_000, "an integer from 1 to 100000"),
+        "max_wall_s": between(0.0, 86400.0, "a wall time in seconds", lo_open=True),
+        "tol_expected": TOLERANCE,
+        "tol_cost": TOLERANCE,
+        "tol_grad": TOLERANCE,
         "regularization": Field("str", choices=REGULARIZATIONS),
         "backend": Field("str", choices=BACKENDS),
         "verbose": Field("int", lambda n: 0 <= n <= 2, "0, 1 or 2"),
     },
     "nlp": {
-        "max_iter": Field("int", lambda n: n >= 1, "an integer >= 1"),
-        "tol": POS,
+        "max_iter": Field("int", lambda n: 1 <= n <= 100_000, "an integer from 1 to 100000"),
+        "max_wall_s": between(0.0, 86400.0, "a wall time in seconds", lo_open=True),
+        "tol": POS_TOLERANCE,
         "codegen": Field("bool"),
         "warm_start": Field("null_str"),
         "verbose": Field("bool"),
@@ -129,17 +189,19 @@ SCHEMA: dict[str, Any] = {
         "enabled": Field("bool"),
         "include_plain": Field("bool"),
         "orders": Field("orders"),
-        "lead_times_s": Field("list_float", lambda xs: len(xs) > 0, "a non-empty list of times in seconds"),
-        "target_delays_s": Field("list_float", lambda xs: len(xs) > 0, "a non-empty list of times in seconds"),
-        "min_dwell_s": NONNEG,
-        "workers": Field("int", _nonneg, "an integer >= 0 (0: all cores)"),
+        "lead_times_s": Field("list_float", lambda xs: 0 < len(xs) <= 100 and all(abs(x) <= 60 for x in xs),
+                              "a non-empty list of at most 100 times in seconds, each within +-60"),
+        "target_delays_s": Field("list_float", lambda xs: 0 < len(xs) <= 100 and all(abs(x) <= 60 for x in xs),
+                                 "a non-empty list of at most 100 times in seconds, each within +-60"),
+        "min_dwell_s": between(0.0, 60.0, "a time in seconds"),
+        "workers": Field("int", lambda n: 0 <= n <= 1024, "an integer from 0 to 1024 (0: all cores)"),
     },
     "codegen": {
         "enabled": Field("bool"),
-        "compiler": Field("str", lambda s: bool(s.strip()), "a compiler command"),
-        "flags": Field("str"),
+        "compiler": Field("str", _command, "a compiler command (quotes balanced, as a shell splits it)"),
+        "flags": Field("str", _shell_words, "compiler flags (quotes balanced, as a shell splits them)"),
         "compile_full": Field("bool"),
-        "flags_full": Field("str"),
+        "flags_full": Field("str", _shell_words, "compiler flags (quotes balanced, as a shell splits them)"),
         "cache_dir": Field("null_str"),
     },
     "output": {
@@ -156,6 +218,10 @@ def _type_name(v) -> str:
     return "null" if v is None else type(v).__name__
 
 
+def _got(v) -> str:
+    return "null" if v is None else f"{_type_name(v)} {show(v)}"
+
+
 def _check_field(key: str, value, spec: Field):
     kind = spec.kind
     if kind == "float":
@@ -166,33 +232,45 @@ def _check_field(key: str, value, spec: Field):
             except ValueError:
                 pass
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key}: expected a number, got {_type_name(value)} {value!r}")
-        value = float(value)
+            raise ConfigError(f"{key}: expected a number, got {_got(value)}")
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond the float range
+            raise ConfigError(f"{key}: expected a finite number, got {show(value)}")
         if not math.isfinite(value):
-            raise ConfigError(f"{key}: expected a finite number, got {value!r}")
+            raise ConfigError(f"{key}: expected a finite number, got {show(value)}")
     elif kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: expected an integer, got {_type_name(value)} {value!r}")
+            raise ConfigError(f"{key}: expected an integer, got {_got(value)}")
+        if abs(value) > MAX_INT:
+            raise ConfigError(f"{key}: expected an integer of at most {MAX_INT:g} in size, got {show(value)}")
     elif kind == "bool":
         if not isinstance(value, bool):
-            raise ConfigError(f"{key}: expected true or false, got {_type_name(value)} {value!r}")
+            raise ConfigError(f"{key}: expected true or false, got {_got(value)}")
     elif kind == "str":
         if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {_type_name(value)} {value!r}")
+            raise ConfigError(f"{key}: expected a string, got {_got(value)}")
         if spec.choices and value not in spec.choices:
             hint = difflib.get_close_matches(value, spec.choices, 1)
             dym = f" (did you mean {hint[0]!r}?)" if hint else ""
-            raise ConfigError(f"{key}: expected one of {', '.join(spec.choices)}, got {value!r}{dym}")
+            raise ConfigError(f"{key}: expected one of {', '.join(spec.choices)}, got {show(value)}{dym}")
     elif kind == "null_str":
         if value is not None and not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a path string or null, got {_type_name(value)} {value!r}")
+            raise ConfigError(f"{key}: expected a path string or null, got {_got(value)}")
+        if isinstance(value, str) and (not value.strip() or "\0" in value):
+            raise ConfigError(f"{key}: expected a path string or null, got {show(value)}")
     elif kind == "list_str":
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-            raise ConfigError(f"{key}: expected a list of strings, got {value!r}")
+            raise ConfigError(f"{key}: expected a list of strings, got {show(value)}")
     elif kind == "list_float":
         if not isinstance(value, list) or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
-            raise ConfigError(f"{key}: expected a list of numbers, got {value!r}")
-        value = [float(v) for v in value]
+            raise ConfigError(f"{key}: expected a list of numbers, got {show(value)}")
+        try:
+            value = [float(v) for v in value]
+        except OverflowError:
+            raise ConfigError(f"{key}: expected a list of finite numbers, got {show(value)}")
+        if not all(math.isfinite(v) and abs(v) <= MAX_MAGNITUDE for v in value):
+            raise ConfigError(f"{key}: expected a list of finite numbers, got {show(value)}")
     elif kind == "orders":
         from .guesses import ORDER_TOKENS
 
@@ -200,21 +278,22 @@ def _check_field(key: str, value, spec: Field):
             raise ConfigError(f"{key}: expected a non-empty list of gaze orders, each a list of {', '.join(ORDER_TOKENS)}")
         for o in value:
             for tok in o:
-                if tok not in ORDER_TOKENS:
-                    hint = difflib.get_close_matches(str(tok), ORDER_TOKENS, 1)
+                if not isinstance(tok, str) or tok not in ORDER_TOKENS:
+                    hint = difflib.get_close_matches(tok, ORDER_TOKENS, 1) if isinstance(tok, str) else []
                     dym = f" (did you mean {hint[0]!r}?)" if hint else ""
-                    raise ConfigError(f"{key}: unknown element {tok!r} in order {o}; expected one of {', '.join(ORDER_TOKENS)}{dym}")
+                    raise ConfigError(f"{key}: unknown element {show(tok)} in order {show(o)}; "
+                                      f"expected one of {', '.join(ORDER_TOKENS)}{dym}")
     elif kind == "point":
         value = _point(key, value)
     elif kind == "gate":
         if not isinstance(value, list) or len(value) != 2:
-            raise ConfigError(f"{key}: expected two obstacles [[x, y], [x, y]], got {value!r}")
+            raise ConfigError(f"{key}: expected two obstacles [[x, y], [x, y]], got {show(value)}")
         value = [_point(f"{key}[{i}]", v) for i, v in enumerate(value)]
         for i, p in enumerate(value):
             if not all(0.0 <= c <= 1.0 for c in p):
                 raise ConfigError(f"{key}[{i}]: expected a point inside the unit-square scene, got {p}")
     if spec.check is not None and not spec.check(value):
-        raise ConfigError(f"{key}: expected {spec.expected}, got {value!r}")
+        raise ConfigError(f"{key}: expected {spec.expected}, got {show(value)}")
     return value
 
 
@@ -223,22 +302,31 @@ def _point(key, value):
         not isinstance(value, (list, tuple)) or len(value) != 2
         or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in value)
     ):
-        raise ConfigError(f"{key}: expected a point [x, y] of two numbers, got {value!r}")
-    return [float(c) for c in value]
+        raise ConfigError(f"{key}: expected a point [x, y] of two numbers, got {show(value)}")
+    try:
+        point = [float(c) for c in value]
+    except OverflowError:
+        point = [math.inf]
+    if not all(math.isfinite(c) for c in point):
+        raise ConfigError(f"{key}: expected a point [x, y] of two finite numbers, got {show(value)}")
+    return point
 
 
-def _validate(tree, schema, prefix="") -> dict:
+def _validate(tree, schema, prefix="", null_is_empty=False) -> dict:
+    if tree is None and null_is_empty:  # a section whose keys are all commented out
+        return {}
     if not isinstance(tree, dict):
         raise ConfigError(f"{prefix.rstrip('.') or 'config'}: expected a mapping of keys, got {_type_name(tree)}")
     out = {}
     for key, value in tree.items():
-        dotted = f"{prefix}{key}"
-        if key not in schema:
-            hint = difflib.get_close_matches(str(key), list(schema), 1)
+        dotted = f"{prefix}{show(key) if not isinstance(key, str) else key}"
+        if not isinstance(key, str) or key not in schema:
+            hint = difflib.get_close_matches(key, list(schema), 1) if isinstance(key, str) else []
             dym = f"; did you mean {prefix}{hint[0]}?" if hint else ""
             raise ConfigError(f"{dotted}: unknown key{dym}")
         spec = schema[key]
-        out[key] = _validate(value, spec, dotted + ".") if isinstance(spec, dict) else _check_field(dotted, value, spec)
+        out[key] = (_validate(value, spec, dotted + ".", null_is_empty) if isinstance(spec, dict)
+                    else _check_field(dotted, value, spec))
     return out
 
 
@@ -277,22 +365,47 @@ def _check_scene(cfg: dict):
         raise ConfigError("horizon: N * tau must be at most 60 s, got %.3g s" % (cfg["horizon"]["N"] * cfg["horizon"]["tau"]))
 
 
+_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def _parse_yaml(text: str):
+    """PyYAML on a user's text; any failure of the parser is a property of the text (a syntax
+    error, a 5000-digit integer, a date out of range, nesting deeper than Python's stack)."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise ConfigError(f"not valid YAML{where} ({clip(problem)})")
+    except RecursionError:
+        raise ConfigError("not valid YAML (nested too deeply)")
+    except (ValueError, OverflowError, TypeError) as e:
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        if "digits" in why:
+            why = "an integer with more digits than Python converts (4300)"
+        raise ConfigError(f"not valid YAML ({clip(why)})")
+
+
 def parse_override(text: str) -> tuple[str, Any]:
     """'section.key=value' -> ('section.key', parsed YAML value)."""
-    if "=" not in text:
-        raise ConfigError(f"--set {text}: expected dotted.key=value")
+    if not isinstance(text, str) or "=" not in text:
+        raise ConfigError(f"--set {show(text)}: expected dotted.key=value, e.g. horizon.N=100")
     key, raw = text.split("=", 1)
     key = key.strip()
-    if not key:
-        raise ConfigError(f"--set {text}: expected dotted.key=value")
+    if not _KEY.fullmatch(key):
+        raise ConfigError(f"--set {show(text)}: expected dotted.key=value with a key like horizon.N or model")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError as e:
-        raise ConfigError(f"--set {key}: value {raw!r} is not valid YAML ({str(e).splitlines()[0]})")
+        value = _parse_yaml(raw) if raw.strip() else None
+    except ConfigError as e:
+        raise ConfigError(f"--set {key}: value {show(raw)} is {e}")
     return key, value
 
 
 def _apply_override(tree: dict, key: str, value):
+    """Set `key` (dotted) in `tree`.  A mapping given for a section is merged into it (validated
+    against the section's schema first), so `--set horizon={N: 40}` changes N only and
+    `--set model={}` changes nothing."""
     parts = key.split(".")
     node, schema = tree, SCHEMA
     for i, part in enumerate(parts):
@@ -305,7 +418,11 @@ def _apply_override(tree: dict, key: str, value):
             raise ConfigError(f"{dotted}: unknown key{dym}")
         schema = schema[part]
         if i == len(parts) - 1:
-            node[part] = value
+            if isinstance(schema, dict):
+                update = _validate(value, schema, dotted + ".")
+                node[part] = _merge(node[part], update) if isinstance(node.get(part), dict) else update
+            else:
+                node[part] = value
         else:
             if isinstance(schema, dict) and not isinstance(node.get(part), dict):
                 node[part] = {}
@@ -315,19 +432,33 @@ def _apply_override(tree: dict, key: str, value):
 
 
 def _read_yaml(path: Path) -> dict:
+    """The YAML mapping of a config file: a regular file of at most MAX_CONFIG_BYTES of UTF-8 text."""
+    where = f"config file {show(str(path))[1:-1]}"
     try:
-        text = Path(path).read_text()
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise ConfigError(f"{where}: not a regular file")
+        if st.st_size > MAX_CONFIG_BYTES:
+            raise ConfigError(f"{where}: expected a YAML file of at most {MAX_CONFIG_BYTES} bytes, got {st.st_size}")
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_CONFIG_BYTES + 1)
     except FileNotFoundError:
-        raise ConfigError(f"config file {path}: not found")
+        raise ConfigError(f"{where}: not found")
     except OSError as e:
-        raise ConfigError(f"config file {path}: cannot be read ({e.strerror})")
+        raise ConfigError(f"{where}: cannot be read ({e.strerror or e})")
+    except ValueError:  # a NUL in the path
+        raise ConfigError(f"{where}: not a valid path")
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"config file {path}: not valid YAML{where}")
-    return {} if data is None else data
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{where}: expected UTF-8 text, got byte 0x{data[e.start]:02x} at offset {e.start}")
+    if "\0" in text:
+        raise ConfigError(f"{where}: expected YAML text, got a binary file (NUL bytes)")
+    try:
+        tree = _parse_yaml(text)
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}")
+    return {} if tree is None else tree
 
 
 # Sections whose keys that are fields of an options class take that class's defaults, under the
@@ -344,21 +475,59 @@ def option_defaults() -> dict:
     return out
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> dict:
+def _flatten_values(values: dict) -> list[tuple[str, Any]]:
+    """{"horizon.N": 40, "model": {"sigma_h": 0.01}} -> [("horizon.N", 40), ("model", {...})]."""
+    if not isinstance(values, dict):
+        raise ConfigError(f"overrides: expected a mapping of dotted keys to values, got {_type_name(values)}")
+    out = []
+    for key, value in values.items():
+        if not isinstance(key, str) or not _KEY.fullmatch(key):
+            raise ConfigError(f"overrides: expected keys like horizon.N, got {show(key)}")
+        out.append((key, value))
+    return out
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] | dict = ()) -> dict:
     """The resolved, validated configuration: the options classes' defaults, default.yaml, then
-    the file, then the overrides."""
+    the file, then the overrides.
+
+    overrides: `--set` texts ("horizon.N=40"), or a mapping of dotted keys to values
+    ({"horizon.N": 40, "model": {"sigma_h": 0.01}}); a mapping given for a section is merged into it.
+    """
     base = _validate(_merge(option_defaults(), _read_yaml(DEFAULT_CONFIG)), SCHEMA)
     cfg = base
-    if path is not None and Path(path).resolve() != DEFAULT_CONFIG:
-        user = _read_yaml(Path(path))
-        cfg = _merge(base, _validate(user, SCHEMA))
+    if path is not None:
+        cfg = _merge(base, _validate(_read_yaml(Path(path)), SCHEMA, null_is_empty=True))
+    return apply_overrides(cfg, overrides)
+
+
+def apply_overrides(cfg: dict, overrides: list[str] | tuple[str, ...] | dict = ()) -> dict:
+    """A resolved config with `overrides` (texts or a mapping, as for load_config) applied, validated."""
     raw = copy.deepcopy(cfg)
-    for text in overrides:
-        key, value = parse_override(text)
+    pairs = _flatten_values(overrides) if isinstance(overrides, dict) else [parse_override(t) for t in overrides]
+    for key, value in pairs:
         _apply_override(raw, key, value)
     cfg = _validate(raw, SCHEMA)
     _check_scene(cfg)
     return cfg
+
+
+def changed_keys(cfg: dict, numbers_only: bool = True) -> list[str]:
+    """Dotted keys whose value differs from the packaged defaults (numbers only by default): the
+    suspects when a config passes validation and the model still is not finite."""
+    default = load_config(None)
+    out = []
+
+    def walk(a, b, prefix):
+        for k, v in a.items():
+            d = b.get(k) if isinstance(b, dict) else None
+            if isinstance(v, dict):
+                walk(v, d, f"{prefix}{k}.")
+            elif v != d and (not numbers_only or isinstance(v, (int, float, list)) and not isinstance(v, bool)):
+                out.append(f"{prefix}{k}")
+
+    walk(cfg, default, "")
+    return out
 
 
 def model_parameters(cfg: dict) -> ModelParameters:
@@ -376,3 +545,50 @@ def scene(cfg: dict) -> Scene:
         k0=sc["k0"], prior_hand_variance=pr["hand_variance"],
         prior_target_variance=pr["target_variance"], prior_obstacle_variance=pr["obstacle_variance"],
     )
+
+
+def read_warm_start(path: str, n_steps: int, nx: int, nu: int) -> dict:
+    """States, controls and (if saved) costates of a solution.npz, checked against the problem.
+
+    The file must be an .npz of eyehand-solve (no pickled objects) with `belief` (N+1, nx) and
+    `controls` (N, nu) of finite numbers, exactly these shapes (no transposes), and `costates`,
+    when present, (N+1, nx) and finite.  Anything else is a ConfigError on nlp.warm_start.
+    """
+    import zipfile
+
+    import numpy as np
+
+    key = "nlp.warm_start"
+    name = show(str(path))
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise ConfigError(f"{key}: {name} is not a regular file")
+        if not zipfile.is_zipfile(path):
+            raise ConfigError(f"{key}: expected a solution.npz written by eyehand-solve, {name} is not an .npz archive")
+        with np.load(path, allow_pickle=False) as data:
+            files = set(data.files)
+            missing = [k for k in ("belief", "controls") if k not in files]
+            if missing:
+                raise ConfigError(f"{key}: expected a solution.npz of eyehand-solve, {name} has no {', '.join(missing)}")
+            arrays = {k: data[k] for k in ("belief", "controls", "costates") if k in files}
+    except ConfigError:
+        raise
+    except FileNotFoundError:
+        raise ConfigError(f"{key}: {name} not found")
+    except OSError as e:
+        raise ConfigError(f"{key}: cannot read {name} ({e.strerror or e})")
+    except (ValueError, zipfile.BadZipFile, EOFError) as e:  # pickled objects, a damaged archive
+        raise ConfigError(f"{key}: cannot read {name} as a solution.npz ({clip(str(e).splitlines()[0] if str(e) else type(e).__name__)})")
+    want = {"belief": (n_steps + 1, nx), "controls": (n_steps, nu), "costates": (n_steps + 1, nx)}
+    out = {}
+    for k, arr in arrays.items():
+        if arr.dtype.kind not in "fiu":
+            raise ConfigError(f"{key}: {name}: expected {k} of numbers, got dtype {arr.dtype}")
+        if arr.shape != want[k]:
+            raise ConfigError(f"{key}: {name}: expected {k} of shape {want[k]} (this config's N and belief), "
+                              f"got {arr.shape}")
+        arr = arr.astype(float)
+        if not np.all(np.isfinite(arr)):
+            raise ConfigError(f"{key}: {name}: expected finite {k}, got NaN or infinite entries")
+        out[k] = arr
+    return {"X": out["belief"], "U": out["controls"], "costates": out.get("costates")}

@@ -1,22 +1,34 @@
 """Writing results whole or not at all: every file goes to a temporary name in its directory and is
-renamed into place (os.replace is atomic on one file system), so a reader never sees half a file."""
+renamed into place (os.replace is atomic on one file system), so a reader never sees half a file;
+a run's directory is written as a whole in a fresh sibling and renamed into place (RunDirectory).
+
+Temporary names carry the writing process's id (`.<name>.tmp<pid>.`, `.<name>.staging-<pid>-`),
+so that `remove_stale` can tell the leftovers of a killed process from the work of a running one.
+"""
 from __future__ import annotations
 
 import io
 import json
 import os
+import re
+import shutil
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 
-def _file_mode() -> int:
-    """Mode of a newly created file under the current umask (mkstemp makes files 0600)."""
+def _umask() -> int:
     umask = os.umask(0)
     os.umask(umask)
-    return 0o666 & ~umask
+    return umask
+
+
+def _file_mode() -> int:
+    """Mode of a newly created file under the current umask (mkstemp makes files 0600)."""
+    return 0o666 & ~_umask()
 
 
 _FILE_MODE = _file_mode()
@@ -30,7 +42,7 @@ def atomic_write(final: str | Path, write) -> Path:
     """
     final = Path(final)
     final.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=final.suffix, dir=final.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.tmp{os.getpid()}.", suffix=final.suffix, dir=final.parent)
     os.close(fd)
     try:
         write(tmp)
@@ -82,3 +94,122 @@ def write_npz_atomic(path, **arrays) -> Path:
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     return write_bytes_atomic(path, buf.getvalue())
+
+
+# ------------------------------------------------------------------------------------------------
+# Leftovers of killed processes.
+_PID_TAG = re.compile(r"(?:\.tmp|-build-|\.staging-|\.old-)(\d+)[.-]")
+STALE_UNTAGGED_S = 3600.0  # an untagged leftover (older versions) is stale after an hour
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def remove_stale(directory: str | Path, patterns: tuple[str, ...]) -> list[Path]:
+    """Remove entries of `directory` matching a glob of `patterns` that a killed process left:
+    those whose name carries the id of a process that no longer runs, and untagged ones older
+    than STALE_UNTAGGED_S.  Returns what was removed; errors (a concurrent removal) are ignored."""
+    directory = Path(directory)
+    removed = []
+    if not directory.is_dir():
+        return removed
+    now = time.time()
+    for pattern in patterns:
+        for entry in directory.glob(pattern):
+            m = _PID_TAG.search(entry.name)
+            try:
+                stale = not _alive(int(m.group(1))) if m else now - entry.lstat().st_mtime > STALE_UNTAGGED_S
+                if not stale:
+                    continue
+                if entry.is_dir() and not entry.is_symlink():
+                    shutil.rmtree(entry)
+                else:
+                    entry.unlink()
+                removed.append(entry)
+            except (OSError, ValueError):
+                continue
+    return removed
+
+
+# ------------------------------------------------------------------------------------------------
+class OutputError(ValueError):
+    """An output directory that cannot be used (exit code 2, like a config mistake)."""
+
+
+class RunDirectory:
+    """The directory of one run, published as a whole.
+
+    stage() (before any work): checks `final` (not a file, not below a file, empty unless
+    `overwrite`), creates its parent and a fresh sibling `.<name>.staging-<pid>-XXXX` to write
+    every file into (which proves the place writable).  publish(): renames the staging directory
+    onto `final`; an existing `final` (allowed by `overwrite`) is first renamed aside and removed
+    after, so `final` never holds files of two runs.  discard(): removes the staging directory.
+    """
+
+    def __init__(self, final: str | Path, overwrite: bool = False, key: str = "--out"):
+        self.final = Path(final)
+        self.overwrite = overwrite
+        self.key = key
+        self.staging: Path | None = None
+
+    def _error(self, what: str) -> OutputError:
+        return OutputError(f"{self.key}: {what}")
+
+    def _check(self):
+        final = self.final
+        if final.name in ("", ".", ".."):
+            raise self._error(f"expected a directory name, got {str(final)!r}")
+        if final.exists() or final.is_symlink():
+            if not final.is_dir():
+                raise self._error(f"expected a directory, {final} is a file")
+            if not self.overwrite and any(final.iterdir()):
+                raise self._error(f"{final} exists and is not empty (a directory holds one run: "
+                                  "choose a new --out, or pass --overwrite to replace it)")
+            return
+        above = final.parent
+        while not (above.exists() or above.is_symlink()) and above != above.parent:
+            above = above.parent
+        if not above.is_dir():
+            raise self._error(f"expected a directory, {final} lies below {above}, a file")
+
+    def stage(self) -> Path:
+        self._check()
+        parent = self.final.parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            remove_stale(parent, (f".{self.final.name}.staging-*", f".{self.final.name}.old-*"))
+            self.staging = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.staging-{os.getpid()}-", dir=parent))
+            os.chmod(self.staging, 0o777 & ~_umask())
+        except OSError as e:
+            raise self._error(f"cannot write in {parent} ({e.strerror or e})")
+        return self.staging
+
+    def publish(self) -> Path:
+        assert self.staging is not None, "stage() first"
+        final, old = self.final, None
+        if final.is_dir() and any(final.iterdir()):
+            if not self.overwrite:  # another run published there meanwhile
+                raise self._error(f"{final} was filled by another run meanwhile; this run is kept in {self.staging}")
+            old = Path(tempfile.mkdtemp(prefix=f".{final.name}.old-{os.getpid()}-", dir=final.parent))
+            os.replace(final, old / final.name)
+        elif final.is_dir():
+            final.rmdir()
+        os.replace(self.staging, final)
+        self.staging = None
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        return final
+
+    def discard(self):
+        if self.staging is not None:
+            shutil.rmtree(self.staging, ignore_errors=True)
+            self.staging = None

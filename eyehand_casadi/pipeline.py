@@ -70,8 +70,37 @@ def build(cfg: dict, echo=log, warn=warn) -> tuple[EyeHandProblem, BuildInfo]:
         how = "cached library" if info.cached else f"fresh build, {info.build_time_s:.1f} s"
         echo(f"code generation: {how} ({Path(info.library).name}, flags {info.flags})")
     else:
-        echo(f"code generation: off ({info.message})")
+        why = "see the warning above" if info.message.startswith("warning:") else info.message
+        echo(f"code generation: off ({why})")
+    check_initial_rollout(cfg, problem)
     return problem, info
+
+
+def print_once(emit=warn):
+    """`emit` that passes each distinct message once: the derivatives and the DDP iteration fall
+    back for the same reason (no compiler, a bad flag), which a run says once."""
+    seen = set()
+
+    def once(msg: str):
+        if msg not in seen:
+            seen.add(msg)
+            emit(msg)
+
+    return once
+
+
+def check_initial_rollout(cfg: dict, problem: EyeHandProblem):
+    """A config that passes validation can still make the belief overflow (extreme but valid values
+    together); say so before any solve, naming the numbers that differ from the defaults."""
+    U0 = plain_guess(problem.scene, problem.N, problem.params.tau)
+    with np.errstate(all="ignore"):
+        X, cost = problem.ocp.rollout(U0)
+    if np.all(np.isfinite(X)) and np.isfinite(cost):
+        return
+    keys = config_mod.changed_keys(cfg) or ["config"]
+    raise config_mod.ConfigError(
+        f"{', '.join(keys)}: expected values for which the belief stays finite; the rollout of the plain "
+        "initial guess is not finite with these values (the numbers that differ from the defaults)")
 
 
 def ddp_backend(cfg: dict) -> str:
@@ -101,6 +130,7 @@ class RunOutput:
     result: SolverResult
     summary: dict
     out_dir: Path
+    arrays: dict | None = None
 
 
 def solution_arrays(problem: EyeHandProblem, result: SolverResult) -> dict[str, np.ndarray]:
@@ -170,7 +200,8 @@ def ddp_solver(cfg: dict, problem: EyeHandProblem, method: str | None = None, ec
             echo("compiled DDP iteration: not available for this problem; the numpy reference runs")
         else:
             bi = solver.build_info
-            how = "cached" if bi.get("cached") else f"built in {bi.get('build_time_s', 0.0):.1f} s"
+            how = "cached" if bi.get("cached") else (f"built in {bi.get('build_time_s', 0.0):.1f} s "
+                                                     f"({Path(bi.get('library') or '').name}, flags {bi.get('flags')})")
             echo(f"compiled DDP iteration ({solver.options.method}, {solver.options.regularization}): {how}")
     return solver
 
@@ -206,27 +237,16 @@ def nlp_solver(cfg: dict, problem: EyeHandProblem, name: str, warm_start: bool =
 
 def load_warm_start(path: str, problem: EyeHandProblem) -> dict:
     """States, controls and costates of a saved solution.npz, checked against the problem."""
-    try:
-        data = np.load(path)
-    except (OSError, ValueError) as e:
-        raise config_mod.ConfigError(f"nlp.warm_start: cannot read {path} as a solution.npz ({e})")
-    missing = [k for k in ("belief", "controls") if k not in data.files]
-    if missing:
-        raise config_mod.ConfigError(f"nlp.warm_start: {path} has no {', '.join(missing)} (not a solution.npz of eyehand-solve?)")
-    X, U = data["belief"], data["controls"]
-    want = (problem.N + 1, problem.ocp.nx)
-    if X.shape != want:
-        raise config_mod.ConfigError(
-            f"nlp.warm_start: {path} has belief trajectory {X.shape}, this config needs {want} (same N and belief)")
-    return {"X": X, "U": U, "costates": data["costates"] if "costates" in data.files else None}
+    return config_mod.read_warm_start(path, problem.N, problem.ocp.nx, problem.ocp.nu)
 
 
-def local_solver(cfg: dict, problem: EyeHandProblem, name: str | None = None, verbose: int = 0, echo=log):
+def local_solver(cfg: dict, problem: EyeHandProblem, name: str | None = None, verbose: int = 0, echo=log, warn=warn):
     """A function U0 -> SolverResult for the named solver (default: the config's), whose solver
     object is built here once."""
     name = name or cfg["solver"]["name"]
     if name in METHODS:
-        return functools.partial(ddp_solver(cfg, problem, name, echo).solve, callbacks=iteration_callbacks(verbose, echo))
+        return functools.partial(ddp_solver(cfg, problem, name, echo, warn).solve,
+                                 callbacks=iteration_callbacks(verbose, echo))
     return nlp_solver(cfg, problem, name).solve
 
 
@@ -238,7 +258,7 @@ class Plan(NamedTuple):
     start: Start
 
 
-def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log) -> Plan:
+def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log, warn=warn) -> Plan:
     """Solve with the config's solver, through the gaze-schedule search when enabled.
 
     Returns the best result, the extra summary fields (`starts`, `best_start`, certificate) and
@@ -260,7 +280,7 @@ def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log) -> Plan:
         echo(f"search: {len(starts)} starts ({'plain + ' if sc['include_plain'] else ''}gaze orders x lead times x "
              f"target delays), solver {name}")
         t0 = time.perf_counter()
-        best, results = run_search(starts, local_solver(cfg, problem, name, 0, echo), sc["workers"], echo)
+        best, results = run_search(starts, local_solver(cfg, problem, name, 0, echo, warn), sc["workers"], echo)
         wall = time.perf_counter() - t0
         result, start = results[best], starts[best]
         extra["starts"] = starts_summary(starts, results)
@@ -272,7 +292,7 @@ def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log) -> Plan:
             print_iteration_table(result, echo)
     else:
         start = Start("plain", (), plain_guess(problem.scene, problem.N, problem.params.tau))
-        result = local_solver(cfg, problem, name, verbose, echo)(start.U0)
+        result = local_solver(cfg, problem, name, verbose, echo, warn)(start.U0)
     if verbose >= 1:
         print_timings(result, echo)
     if name in METHODS:
@@ -326,28 +346,41 @@ def summarise(cfg: dict, problem: EyeHandProblem, plan: Plan, info: BuildInfo, a
     return summary, metrics
 
 
-def run_solve(cfg: dict, config_path: str | None, echo=log) -> RunOutput:
+def run_solve(cfg: dict, config_path: str | None, echo=log, write_dir: Path | None = None) -> RunOutput:
     """build -> solve_plan -> summarise -> figures -> write_run, into cfg's output.dir (a fresh
-    runs/ directory when null); `cfg` itself is not changed."""
+    runs/ directory when null); `cfg` itself is not changed.  The files go to `write_dir` when
+    given (eyehand_casadi.api passes a staging directory that it publishes as a whole)."""
     cfg = with_output_dir(cfg, config_path)
     out_dir = Path(cfg["output"]["dir"])
+    write_dir = Path(write_dir) if write_dir is not None else out_dir
+    warn_once = print_once()
     echo(f"eyehand-solve: belief {cfg['belief']}, N = {cfg['horizon']['N']}, tau = {cfg['horizon']['tau']} s, "
          f"solver {cfg['solver']['name']}")
-    problem, info = build(cfg, echo)
-    plan = solve_plan(cfg, problem, echo)
+    problem, info = build(cfg, echo, warn_once)
+    plan = solve_plan(cfg, problem, echo, warn_once)
     result = plan.result
     arrays = solution_arrays(problem, result)
     arrays["obstacle_size"] = np.float64(2 * cfg["scene"]["obstacle_size"])  # drawn side of a square
     summary, metrics = summarise(cfg, problem, plan, info, arrays)
     if cfg["output"]["figures"]:
-        summary["figures"] = write_figures(out_dir, cfg, arrays, metrics, result, echo)
-    write_run(out_dir, cfg, arrays, summary)
+        summary["figures"] = [str(out_dir / Path(p).name)
+                              for p in write_figures(write_dir, cfg, arrays, metrics, result, echo)]
+    write_run(write_dir, cfg, arrays, summary)
     echo(f"status {result.status}, cost {result.cost:.6g}, {result.iterations} iterations, "
          f"{result.wall_time_s:.2f} s; fixation order: {' -> '.join(summary['fixation_order'] or [])}")
-    return RunOutput(problem, result, summary, out_dir)
+    return RunOutput(problem, result, summary, out_dir, arrays)
 
 
-def run_compare(cfg: dict, config_path: str | None, solvers=("ipopt",), cold: bool = True, echo=log) -> dict:
+def check_compare_config(cfg: dict):
+    """eyehand-compare starts the NLP solvers from DDP's guess and solution: a warm start is refused."""
+    if cfg["nlp"]["warm_start"]:
+        raise config_mod.ConfigError(
+            "nlp.warm_start: expected null for eyehand-compare (it starts the NLP solvers from the DDP "
+            "solution and from DDP's initial guess); the warm start is for eyehand-solve --solver ipopt|fatrop")
+
+
+def run_compare(cfg: dict, config_path: str | None, solvers=("ipopt",), cold: bool = True, echo=log,
+                write_dir: Path | None = None) -> dict:
     """DDP against NLP solvers on the same problem and from the same initial guess (the best DDP start).
 
     1. DDP through the search (or from the plain guess); 2. each NLP solver cold from the same
@@ -357,13 +390,16 @@ def run_compare(cfg: dict, config_path: str | None, solvers=("ipopt",), cold: bo
     requires every polished solver to agree); cold solves are reported beside it, and a different
     local minimum is said plainly with both costs.  `cfg` itself is not changed.
     """
+    check_compare_config(cfg)
     cfg = with_output_dir(cfg, config_path, "-compare")
     cfg["solver"]["name"] = "ddp"
     out_dir = Path(cfg["output"]["dir"])
+    write_dir = Path(write_dir) if write_dir is not None else out_dir
+    warn_once = print_once()
     echo(f"eyehand-compare: belief {cfg['belief']}, N = {cfg['horizon']['N']}, tau = {cfg['horizon']['tau']} s, "
          f"DDP against {', '.join(solvers)}")
-    problem, info = build(cfg, echo)
-    plan = solve_plan(cfg, problem, echo)
+    problem, info = build(cfg, echo, warn_once)
+    plan = solve_plan(cfg, problem, echo, warn_once)
     ddp, U0, start_name = plan.result, plan.start.U0, plan.start.name
     tol = dict(cfg["compare"])
     reports = {}
@@ -391,9 +427,9 @@ def run_compare(cfg: dict, config_path: str | None, solvers=("ipopt",), cold: bo
     report["solvers"] = reports
     report["initial_guess"] = start_name
     report["config"] = {"belief": cfg["belief"], "N": cfg["horizon"]["N"], "tau": cfg["horizon"]["tau"]}
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_yaml_atomic(out_dir / "config.yaml", cfg)
-    write_json_atomic(out_dir / "comparison.json", report)
+    write_dir.mkdir(parents=True, exist_ok=True)
+    write_yaml_atomic(write_dir / "config.yaml", cfg)
+    write_json_atomic(write_dir / "comparison.json", report)
     echo(f"agree: {'true' if report['agree'] else 'false'}  (DDP against the polished {', '.join(solvers)})")
     echo(f"wrote {out_dir}/comparison.json")
     return report

@@ -98,5 +98,5 @@ def test_warm_start_of_the_wrong_shape_is_a_config_error(coarse_cfg, tmp_path):
     cfg["solver"]["name"] = "ipopt"
     cfg["nlp"]["warm_start"] = str(bad)
     cfg["output"].update(dir=str(tmp_path / "out"), figures=False)
-    with pytest.raises(ConfigError, match=r"nlp.warm_start: .* has belief trajectory \(10, 24\)"):
+    with pytest.raises(ConfigError, match=r"nlp.warm_start: .* expected belief of shape \(76, 24\) .*, got \(10, 24\)"):
         run_solve(cfg, None, echo=lambda m: None)

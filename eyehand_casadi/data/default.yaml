@@ -8,7 +8,7 @@ horizon:
   tau: 0.02                  # time step (s); the paper does not give it. 20 ms resolves the 150 ms post-saccadic delay in 7 steps
   N: 150                     # steps; N * tau = 3 s, the experiment's movement time (section 5)
 
-belief: isotropic            # isotropic (7 variances) | diagonal (14) | full (105, the general EKF); all exact here (MODEL.md)
+belief: isotropic            # isotropic (7 variances) | diagonal (14) | full (105, the general EKF); all exact here (docs/model.md)
 
 model:
   # Latency k, time since the last saccade.  paper: eq. 5, k' = tau + k / (1 + alpha_k |a_e|)
@@ -18,7 +18,7 @@ model:
                              # near gate at 0.5 sw/s (k kept, vision kept) instead of a saccade; 0.3 (~13 deg/s) makes every relocation a
                              # saccade. Cost: following a hand (~0.3 sw/s) now blinds, so no smooth pursuit (README, regimes)
   alpha_k: 1000.0            # paper's value
-  norm_eps: 1.0e-5           # smoothing of |a_e| = sqrt(a.a + eps^2); small so vision settles at a fixation (MODEL.md)
+  norm_eps: 1.0e-5           # smoothing of |a_e| = sqrt(a.a + eps^2); small so vision settles at a fixation (docs/model.md)
   latency_norm: shifted      # paper: sqrt(a.a+eps^2) | shifted: minus eps, exactly 0 at rest so k grows by tau per still step
   # Process noise, std per sqrt(second): one step adds variance sigma^2 * tau
   sigma_h: 0.001             # hands; not given. Tuned (was 0.02): with 0.02 the gaze waits on each gate until its hand has passed (lead
@@ -34,7 +34,7 @@ model:
   l_d: 0.005                 # paper
   distance_eps: 1.0e-4       # smoothing of the gaze-element distance
   # Eq. 7: post-saccadic delay kd = amplitude (0.5 + t~ / (2 sqrt(t~^2+1))), t~ = (mu - k) / l_k
-  delay_amplitude: 5.0e-4    # paper's 1000 blinds the eye for the whole trial (MODEL.md); kept equal to sigma_o (was 0.004 = the old sigma_o):
+  delay_amplitude: 5.0e-4    # paper's 1000 blinds the eye for the whole trial (docs/model.md); kept equal to sigma_o (was 0.004 = the old sigma_o):
                              # for mu = 150 ms after a saccade vision is no better than peripheral
   mu: 0.150                  # paper (s)
   l_k: 0.030                 # paper (s)

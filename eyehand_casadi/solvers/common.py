@@ -34,7 +34,8 @@ REGULARIZATIONS = ("quu", "vxx")          # Quu + mu I | V'xx + mu I
 BACKENDS = ("compiled", "numpy")          # the DDP iteration in generated C | the numpy reference
 NLP_SOLVERS = ("ipopt", "fatrop")         # multiple-shooting NLP solvers
 SOLVERS = METHODS + NLP_SOLVERS           # every local solver of the package
-STATUSES = ("converged", "not_certified", "max_iterations", "regularization_limit", "line_search_failed")
+STATUSES = ("converged", "not_certified", "max_iterations", "max_wall_time", "regularization_limit",
+            "line_search_failed")
 DEFAULT_ALPHAS = tuple(float(a) for a in 10.0 ** np.linspace(0.0, -3.0, 11))
 
 
@@ -53,6 +54,9 @@ class DDPOptions:
     # Iterations (each one backward pass, possibly repeated after failed factorisations, and one
     # line search); reaching it gives status "max_iterations".
     max_iterations: int = 300
+    # Wall-time bound of one solve (s; None: none); past it, at the next iteration, status
+    # "max_wall_time".  10 minutes: well beyond a default solve (seconds), a bound for a mistake.
+    max_wall_s: float | None = 600.0
     # Stop ("converged") when the expected decrease of the full step, -(dV1 + dV2), is below this
     # (absolute, cost units) while lambda < lambda_converged.  At 1e-13 DDP stopped one Newton step
     # short of the optimum on the eye-hand problem (NLP KKT dual residual 4.6e-5 at tau 0.04); at

@@ -343,7 +343,7 @@ class DDPSolver:
         An initial U0 whose rollout is not finite raises ValueError; everything after that ends
         with one of STATUSES: "converged" (a stopping test passed and the certificate holds),
         "not_certified" (a stopping test passed but the unregularised Quu is not positive definite
-        at some stage: not a certified local minimum), "max_iterations", "regularization_limit",
+        at some stage: not a certified local minimum), "max_iterations", "max_wall_time", "regularization_limit",
         "line_search_failed".
 
         Returns a SolverResult with costates[k] = V_x(x_k) (k = 0..N) from an unregularised
@@ -503,6 +503,10 @@ class _Run:
         if self.it >= o.max_iterations:
             self.status = "max_iterations"
             self.message = "iteration limit reached"
+            return True
+        if o.max_wall_s is not None and self.elapsed() > o.max_wall_s:
+            self.status = "max_wall_time"
+            self.message = "wall-time limit reached"
             return True
         return False
 

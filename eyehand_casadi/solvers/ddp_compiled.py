@@ -51,6 +51,7 @@ import casadi as ca
 import numpy as np
 
 from ..codegen import CodegenOptions, compile_functions, compiler_identity, default_cache_dir, sha256_file
+from ..io import write_bytes_atomic
 from .common import METHODS, REGULARIZATIONS, BackwardPass, LagrangianHessian, backward_pass
 
 KERNELS = ("linearize", "sweep_step", "terminal", "rollout_step")
@@ -387,23 +388,25 @@ def driver_library(compiler: str = "cc", flags: str = "-O2", cache_dir=None, log
     except (OSError, ValueError):
         pass
     t0 = time.perf_counter()
-    cache.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="ddp_driver-build-", dir=cache) as tmp:
-        src = Path(tmp) / "ddp_driver.c"
-        out = Path(tmp) / "ddp_driver.so"
-        src.write_text(DRIVER_SOURCE)
-        cmd = shlex.split(compiler) + shlex.split(flags) + ["-shared", "-fPIC", "-o", str(out), str(src)]
-        res = subprocess.run(cmd, capture_output=True, text=True)
-        if res.returncode != 0:
-            err = (res.stderr or res.stdout).strip().splitlines()
-            log(f"warning: compiling the DDP driver failed ({err[0] if err else 'no message'})")
-            return None, time.perf_counter() - t0, False
-        os.replace(out, lib)
-        meta = json.dumps({"key": key, "compiler": comp_id, "flags": flags, "sha256": sha256_file(lib)})
-        fd, tmpm = tempfile.mkstemp(dir=cache, prefix=f".{manifest.name}.", suffix=".tmp")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(meta)
-        os.replace(tmpm, manifest)
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(prefix=f"ddp_driver-build-{os.getpid()}-", dir=cache) as tmp:
+            src = Path(tmp) / "ddp_driver.c"
+            out = Path(tmp) / "ddp_driver.so"
+            src.write_text(DRIVER_SOURCE)
+            cmd = shlex.split(compiler) + shlex.split(flags) + ["-shared", "-fPIC", "-o", str(out), str(src)]
+            res = subprocess.run(cmd, capture_output=True, text=True)
+            if res.returncode != 0:
+                err = (res.stderr or res.stdout).strip().splitlines()
+                log(f"warning: compiling the DDP driver failed ({err[0] if err else 'no message'})")
+                return None, time.perf_counter() - t0, False
+            ctypes.CDLL(str(out))  # a compiler that "succeeds" without a loadable library is not cached
+            os.replace(out, lib)
+            write_bytes_atomic(manifest, json.dumps({"key": key, "compiler": comp_id, "flags": flags,
+                                                     "sha256": sha256_file(lib)}).encode())
+    except (OSError, ValueError) as e:
+        log(f"warning: building the DDP driver failed ({str(e).splitlines()[0] if str(e) else type(e).__name__})")
+        return None, time.perf_counter() - t0, False
     return str(lib), time.perf_counter() - t0, False
 
 
@@ -635,8 +638,4 @@ def build_compiled_iteration(problem, method: str = "ddp", regularization: str =
                   "kernel_build_time_s": info.build_time_s, "driver_build_time_s": driver_time,
                   "cached": bool(info.cached and driver_cached), "library": info.library, "driver": driver,
                   "flags": codegen.flags, "compiler": info.compiler, "message": info.message}
-    it = CompiledIteration(problem, method, regularization, compiled, lay, info.library, driver, build_info)
-    if not build_info["cached"]:
-        log(f"compiled DDP iteration ({method}, {regularization}): built in {build_info['build_time_s']:.1f} s "
-            f"({Path(info.library).name}, flags {codegen.flags})")
-    return it
+    return CompiledIteration(problem, method, regularization, compiled, lay, info.library, driver, build_info)

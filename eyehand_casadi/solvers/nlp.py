@@ -50,6 +50,7 @@ import casadi as ca
 import numpy as np
 
 from ..codegen import CodegenOptions
+from .bounded import BoundExceeded, call_with_wall_bound
 from .common import NLP_SOLVERS
 from .result import SolverResult
 
@@ -86,6 +87,11 @@ class NLPOptions:
     # ~800 iterations in the saccadic basin of the eye-hand problem (README, solver notes).
     tol: float = 1e-9
     max_iter: int = 1000
+    # Wall-time bound of one solve (s; None: none): Ipopt's `max_wall_time` (status
+    # Maximum_WallTime_Exceeded).  fatrop has no time limit (and after a NaN in its Hessian it can
+    # loop forever), so with a bound it runs in a child process killed at the bound (status
+    # `max_wall_time`, the initial guess returned).  10 minutes: a bound for a mistake.
+    max_wall_s: float | None = 600.0
     # Print the solver's own iteration table (Ipopt print_level 5, fatrop print_level 5).
     verbose: bool = False
     # None or False builds the NLP from MX calls of the mapped stage functions; True expands it to
@@ -209,6 +215,8 @@ def _nlpsol_options(problem, solver: str, opts: NLPOptions, warm_start: bool, al
         iopts = dict(DEFAULT_IPOPT_OPTIONS)
         iopts.update({"tol": opts.tol, "max_iter": int(opts.max_iter),
                       "print_level": 5 if opts.verbose else 0})
+        if opts.max_wall_s is not None:
+            iopts["max_wall_time"] = float(opts.max_wall_s)
         if warm_start:
             iopts.update(DEFAULT_IPOPT_WARM_START_OPTIONS)
             iopts.update(opts.warm_start_options)
@@ -268,6 +276,20 @@ class NLPSolver:
             self._nlpsol[warm_start] = (fn, time.perf_counter() - t0)
         return self._nlpsol[warm_start][0]
 
+    def _solve_bounded(self, solver: ca.Function, args: dict) -> tuple[dict, dict]:
+        """solver(**args) in a child process killed after options.max_wall_s (fatrop has no time
+        limit); past it, the initial guess comes back with stats["wall_bound_exceeded"]."""
+        def once():
+            sol = solver(**args)
+            return dict(sol), dict(solver.stats())  # casadi DMs pickle
+
+        try:
+            return call_with_wall_bound(once, self.options.max_wall_s)
+        except BoundExceeded:
+            ng = (self.problem.N + 1) * self.problem.nx
+            return ({"x": ca.DM(args["x0"]), "lam_g": ca.DM.zeros(ng), "f": ca.DM(np.nan)},
+                    {"success": False, "return_status": -1, "iter_count": -1, "wall_bound_exceeded": True})
+
     def solve(self, U0: np.ndarray | None = None, X0: np.ndarray | None = None,
               costates_init: np.ndarray | None = None, x0: np.ndarray | None = None) -> SolverResult:
         """Solve from controls U0 (N, nu) (None: zeros) and states X0 (N+1, nx) (None: the rollout
@@ -286,9 +308,12 @@ class NLPSolver:
             args["lam_g0"] = lam_g_from_costates(costates_init, N, nx)
         solver = self.nlpsol(warm)
         t0 = time.perf_counter()
-        sol = solver(**args)
+        if self.solver_name == "fatrop" and self.options.max_wall_s is not None:
+            sol, stats = self._solve_bounded(solver, args)
+        else:
+            sol = solver(**args)
+            stats = solver.stats()
         wall = time.perf_counter() - t0
-        stats = solver.stats()
         X, U = unpack_primal(np.array(sol["x"]).ravel(), N, nx, nu)
         costates = costates_from_lam_g(np.array(sol["lam_g"]).ravel(), N, nx)
         kkt = kkt_residuals(p, X, U, costates, x0=x0, function=self.kkt)
@@ -332,6 +357,8 @@ class NLPSolver:
             info["fatrop_return_flag"] = flag
             # fatrop's C interface reports an integer flag only; 0 is success.
             status = "Solve_Succeeded" if flag == 0 else f"fatrop_return_flag_{flag}"
+            if stats.get("wall_bound_exceeded"):
+                status = "max_wall_time"
             info["fatrop_structure"] = {k: stats.get(k) for k in ("N", "nx", "nu", "ng")}
             info["fatrop_timing"] = dict(stats.get("fatrop", {}))
         if "primal_infeasibility" not in info:

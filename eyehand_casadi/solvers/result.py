@@ -6,6 +6,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+# Statuses that mean a converged solve: DDP's own, and Ipopt's / fatrop's success.
+CONVERGED_STATUSES = ("converged", "Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
 @dataclass
 class SolverResult:
     """A solution of an OptimalControlProblem.
@@ -32,4 +36,4 @@ class SolverResult:
 
     @property
     def converged(self) -> bool:
-        return self.status in ("converged", "Solve_Succeeded", "Solved_To_Acceptable_Level")
+        return self.status in CONVERGED_STATUSES

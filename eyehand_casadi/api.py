@@ -1,0 +1,225 @@
+"""The Python API, for notebooks and scripts; the command line is built on it.
+
+    import eyehand_casadi as eh
+    run = eh.solve("configs/default.yaml", overrides={"horizon.N": 40, "horizon.tau": 0.075})
+    run.summary["cost"], run.mean.shape, run.metrics["fixation_order"]
+    run.plot_plane("plane.png")
+    again = eh.load(run.out_dir)
+
+`solve` validates the config exactly as `eyehand-solve` does (a mistake raises ConfigError, a bad
+output directory OutputError, both with the one-line message the CLI prints), checks the output
+directory before solving, writes the run into a fresh sibling directory and renames it into place
+when complete (RunDirectory).  If the solve fails with an internal error, the run directory holds
+`config.yaml` and `traceback.txt`, and the exception carries `traceback_file`.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import tempfile
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import config as config_mod
+from .io import RunDirectory, write_bytes_atomic, write_yaml_atomic
+
+
+@dataclass
+class Run:
+    """One solved run: its resolved config, summary.json, the solution.npz arrays, its directory."""
+
+    config: dict = field(repr=False)
+    summary: dict = field(repr=False)
+    arrays: dict[str, np.ndarray] = field(repr=False)
+    out_dir: Path | None
+    _metrics: dict | None = field(default=None, repr=False)
+
+    def __repr__(self) -> str:
+        return (f"Run(status={self.summary.get('status')!r}, cost={self.summary.get('cost')}, "
+                f"N={self.summary.get('N')}, out_dir={str(self.out_dir) if self.out_dir else None!r})")
+
+    @property
+    def t(self) -> np.ndarray:
+        """Times [N+1] (s)."""
+        return self.arrays["t"]
+
+    @property
+    def mean(self) -> np.ndarray:
+        """Belief means [N+1, 17], columns named by `state_names`."""
+        return self.arrays["mean"]
+
+    @property
+    def variance(self) -> np.ndarray:
+        """Belief variances [N+1, 14] (the diagonal of Sigma), columns named by `variance_names`."""
+        return self.arrays["variance"]
+
+    @property
+    def controls(self) -> np.ndarray:
+        """Displacements per step [N, 6]: hand 1, hand 2, gaze (x, y each)."""
+        return self.arrays["controls"]
+
+    @property
+    def state_names(self) -> list[str]:
+        return [str(s) for s in self.arrays["state_names"]]
+
+    @property
+    def status(self) -> str:
+        return self.summary["status"]
+
+    @property
+    def cost(self) -> float:
+        return self.summary["cost"]
+
+    @property
+    def converged(self) -> bool:
+        from .solvers.result import CONVERGED_STATUSES
+
+        return self.status in CONVERGED_STATUSES
+
+    @property
+    def metrics(self) -> dict:
+        """The behaviour metrics of eyehand_casadi.analysis.analyse (fixations, order, leads, ...)."""
+        if self._metrics is None:
+            from .analysis.metrics import analyse
+
+            self._metrics = analyse(self.arrays)
+        return self._metrics
+
+    def _plot(self, fn, path, formats):
+        paths, _ = fn(self.arrays, self.metrics, path, formats=tuple(formats))
+        return paths
+
+    def plot_plane(self, path: str | Path = "plane.png", formats=("png",)) -> list[str]:
+        """Figure 1(b) of the paper, the xy plane; returns the files written."""
+        from .analysis.plots import plot_plane
+
+        return self._plot(plot_plane, path, formats)
+
+    def plot_time(self, path: str | Path = "time.png", formats=("png",)) -> list[str]:
+        """Figure 1(c), x and y against time; returns the files written."""
+        from .analysis.plots import plot_time
+
+        return self._plot(plot_time, path, formats)
+
+    def plot_uncertainty(self, path: str | Path = "uncertainty.png", formats=("png",)) -> list[str]:
+        """The belief variances against time; returns the files written."""
+        from .analysis.plots import plot_uncertainty
+
+        return self._plot(plot_uncertainty, path, formats)
+
+
+def _with_overrides(config, overrides) -> tuple[dict, str | None]:
+    """(resolved config, config path) from a YAML path (None: the defaults) or a config mapping
+    (e.g. a loaded config.yaml, or just the sections it changes), with the overrides applied."""
+    if isinstance(config, dict):
+        cfg = config_mod.load_config(None, copy.deepcopy(config))
+        return config_mod.apply_overrides(cfg, overrides or ()), None
+    return config_mod.load_config(config, overrides or ()), (str(config) if config is not None else None)
+
+
+def _stage(cfg: dict, config_path: str | None, out, overwrite: bool, write: bool, suffix: str = ""):
+    """(RunDirectory or None, staging path): the output directory checked before any work."""
+    from .pipeline import default_out_dir
+
+    if not write:
+        return None, Path(tempfile.mkdtemp(prefix="eyehand-run-"))
+    if out is not None:
+        cfg["output"]["dir"] = str(out)
+    if not cfg["output"]["dir"]:
+        d = default_out_dir(config_path)
+        cfg["output"]["dir"] = str(d.with_name(d.name + suffix))
+    run_dir = RunDirectory(cfg["output"]["dir"], overwrite=overwrite)
+    return run_dir, run_dir.stage()
+
+
+def _finish(run_dir: RunDirectory | None, staging: Path, cfg: dict, body):
+    """body() with the staging policy: published when complete; discarded on a user error; on an
+    internal error the run directory holds config.yaml and traceback.txt."""
+    import shutil
+
+    try:
+        result = body()
+    except (config_mod.ConfigError, KeyboardInterrupt) as e:
+        if run_dir is not None:
+            run_dir.discard()
+        else:
+            shutil.rmtree(staging, ignore_errors=True)
+        raise e
+    except Exception as e:
+        if run_dir is None:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+        for p in staging.iterdir():  # a failed run keeps only what says why
+            shutil.rmtree(p) if p.is_dir() else p.unlink()
+        write_yaml_atomic(staging / "config.yaml", cfg)
+        text = "".join(traceback.format_exception(type(e), e, e.__traceback__))
+        write_bytes_atomic(staging / "traceback.txt", text.encode())
+        try:
+            final = run_dir.publish()
+            e.traceback_file = str(final / "traceback.txt")
+        except (OSError, ValueError):
+            e.traceback_file = str(staging / "traceback.txt")
+        raise
+    if run_dir is not None:
+        run_dir.publish()
+    else:
+        shutil.rmtree(staging, ignore_errors=True)
+    return result
+
+
+def solve(config: str | Path | dict | None = None, overrides: dict | list | tuple | None = None,
+          out: str | Path | None = None, overwrite: bool = False, write: bool = True,
+          figures: bool | None = None, animate: bool | None = None, echo=print) -> Run:
+    """Solve a config (a YAML path; a config mapping such as run.config; None: the packaged
+    defaults) and return the Run.
+
+    overrides: {"horizon.N": 40, "model": {"sigma_h": 0.01}} (a mapping for a section is merged
+        into it) or `--set` texts ["horizon.N=40"].
+    out: the run directory (default: the config's output.dir, else runs/<name>-<timestamp>); it
+        must not exist, or be empty, unless overwrite.  write=False writes nothing (the Run then
+        has out_dir None).  figures / animate: override output.figures / output.animate.
+    echo: where progress lines go (print; `lambda m: None` for silence).
+    """
+    from .pipeline import run_solve
+
+    cfg, path = _with_overrides(config, overrides)
+    if figures is not None:
+        cfg["output"]["figures"] = bool(figures)
+    if animate is not None:
+        cfg["output"]["animate"] = bool(animate)
+    run_dir, staging = _stage(cfg, path, out, overwrite, write)
+    out_run = _finish(run_dir, staging, cfg, lambda: run_solve(cfg, path, echo=echo, write_dir=staging))
+    arrays = out_run.arrays if out_run.arrays is not None else {}
+    return Run(config=cfg, summary=out_run.summary, arrays=dict(arrays), out_dir=out_run.out_dir if write else None)
+
+
+def compare(config: str | Path | dict | None = None, overrides: dict | list | tuple | None = None,
+            out: str | Path | None = None, overwrite: bool = False, write: bool = True,
+            solvers=("ipopt",), cold: bool = True, echo=print) -> dict:
+    """DDP against the NLP solvers (see eyehand-compare); returns comparison.json's report."""
+    from .pipeline import check_compare_config, run_compare
+
+    cfg, path = _with_overrides(config, overrides)
+    check_compare_config(cfg)  # before anything is built or written
+    run_dir, staging = _stage(cfg, path, out, overwrite, write, suffix="-compare")
+    return _finish(run_dir, staging, cfg,
+                   lambda: run_compare(cfg, path, solvers=tuple(solvers), cold=cold, echo=echo, write_dir=staging))
+
+
+def load(run_dir: str | Path) -> Run:
+    """The Run of a directory written by eyehand-solve (or solve): config.yaml, summary.json,
+    solution.npz."""
+    d = Path(run_dir)
+    missing = [n for n in ("config.yaml", "summary.json", "solution.npz") if not (d / n).is_file()]
+    if missing:
+        why = " (a failed run: see traceback.txt)" if (d / "traceback.txt").is_file() else ""
+        raise FileNotFoundError(f"{d}: not a run directory of eyehand-solve, no {', '.join(missing)}{why}")
+    cfg = config_mod.load_config(d / "config.yaml")
+    summary = json.loads((d / "summary.json").read_text())
+    with np.load(d / "solution.npz", allow_pickle=False) as data:
+        arrays: dict[str, Any] = {k: data[k] for k in data.files}
+    return Run(config=cfg, summary=summary, arrays=arrays, out_dir=d)

@@ -1,0 +1,205 @@
+"""Fuzz test of the command line (issue 13): random configs and `--set` texts.
+
+Whatever it is given, eyehand-solve ends with exit 0, 1, 2 or 3, within a bound, and exit 2 always
+prints exactly one line `error: <key>: <what was expected>` (exit 3: one line `internal error: ...`).
+Seeded (derandomize), sized for CI: most cases run the CLI entry in-process on a tiny problem
+(N = 10, no code generation, a few iterations); a few run it as a subprocess with a timeout, which
+is what "never hangs" needs.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from eyehand_casadi import cli
+from eyehand_casadi.config import SCHEMA, load_config
+
+ROOT = Path(__file__).resolve().parent.parent
+ERROR_LINE = re.compile(r"^error: \S.*?: \S.*$")
+INTERNAL_LINE = re.compile(r"^internal error: \S.*$")
+IN_PROCESS_TIMEOUT_S = 60
+
+
+def _dotted_keys(schema, prefix=""):
+    for key, spec in schema.items():
+        yield f"{prefix}{key}"
+        if isinstance(spec, dict):
+            yield from _dotted_keys(spec, f"{prefix}{key}.")
+
+
+KEYS = sorted(_dotted_keys(SCHEMA))
+# Applied after the fuzzed texts: the problem stays tiny and every solver bounded, whatever they set.
+TINY = ["horizon.N=10", "horizon.tau=0.075", "belief=isotropic", "search.enabled=false", "search.workers=1",
+        "codegen.enabled=false", "solver.max_iterations=5", "solver.verbose=0", "nlp.max_iter=5", "nlp.max_wall_s=5",
+        "nlp.verbose=false", "output.figures=false", "output.animate=false"]
+
+numbers = st.one_of(
+    st.integers(min_value=-10**6, max_value=10**6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0, 1, 2, 0.5, 1e-324, 5e-324, 1e300, -1e300, 1e-12, 1e12, 0.001, 40, 0.075]),
+)
+scalars = st.one_of(numbers, st.booleans(), st.none(), st.text(max_size=12),
+                    st.sampled_from(["ddp", "ipopt", "fatrop", "full", "gaussian", "quu", "png", "-O2", '"', "'"]))
+values = st.recursive(scalars, lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                       st.dictionaries(st.text(max_size=8), inner, max_size=3)),
+                      max_leaves=8)
+point_like = st.lists(st.floats(min_value=-0.2, max_value=1.2), min_size=0, max_size=3)
+
+
+def _yaml_text(value) -> str:
+    try:
+        return yaml.safe_dump(value, default_flow_style=True, width=10**6).strip().removesuffix("...").strip()
+    except (yaml.YAMLError, ValueError, RecursionError):
+        return repr(value)
+
+
+def _leaves(tree, prefix=""):
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            yield from _leaves(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
+def _near(value):
+    """Values near a default: mostly valid, some just outside a range."""
+    if isinstance(value, bool):
+        return st.booleans()
+    if isinstance(value, int):
+        return st.sampled_from([value, value + 1, 2 * value, 0, -1, 1])
+    if isinstance(value, float):
+        return st.sampled_from([value * f for f in (1, 0, 0.1, 0.5, 2, 10, 1e3, -1)])
+    if isinstance(value, str):
+        return st.sampled_from([value, value[:-1], value.upper(), "ddp", "ipopt", "full", "diagonal", "paper", "none"])
+    if isinstance(value, list):
+        return st.sampled_from([value, value[:1], value[::-1], [], [value]])
+    return st.sampled_from([None, "/nonexistent.npz", "/dev/null", "."])
+
+
+DEFAULT_LEAVES = sorted(_leaves(load_config(None)))
+plausible_sets = st.sampled_from(DEFAULT_LEAVES).flatmap(
+    lambda kv: _near(kv[1]).map(lambda v: f"{kv[0]}={_yaml_text(v)}"))
+
+set_texts = st.one_of(
+    plausible_sets, plausible_sets, plausible_sets,
+    st.builds(lambda k, v: f"{k}={_yaml_text(v)}", st.sampled_from(KEYS), st.one_of(values, point_like)),
+    st.builds(lambda k, v: f"{k}={v}", st.sampled_from(KEYS), st.text(max_size=20)),
+    st.builds(lambda k, n: f"{k}={'9' * n}", st.sampled_from(KEYS), st.integers(4000, 6000)),  # past int-to-str
+    st.builds(lambda k, v: f"{k}={v}", st.text(max_size=12), st.text(max_size=12)),
+    st.text(max_size=24),
+)
+
+
+def _config_tree(draw_keys):
+    tree: dict = {}
+    for key, value in draw_keys:
+        node = tree
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {}) if isinstance(node.get(part, {}), dict) else {}
+        node[parts[-1]] = value
+    return tree
+
+
+plausible_pairs = st.sampled_from(DEFAULT_LEAVES).flatmap(lambda kv: _near(kv[1]).map(lambda v: (kv[0], v)))
+config_texts = st.one_of(
+    st.lists(plausible_pairs, max_size=6).map(lambda kv: yaml.safe_dump(_config_tree(kv), width=10**6)),
+    st.lists(plausible_pairs, max_size=6).map(lambda kv: yaml.safe_dump(_config_tree(kv), width=10**6)),
+    st.lists(st.tuples(st.sampled_from(KEYS), st.one_of(values, point_like)), max_size=5)
+    .map(lambda kv: yaml.safe_dump(_config_tree(kv), width=10**6)),
+    st.text(max_size=80),
+    st.binary(max_size=80).map(lambda b: b.decode("latin-1")),
+)
+
+
+def _check(code: int, err: str):
+    assert code in (0, 1, 2, 3), (code, err)
+    lines = err.strip().splitlines()
+    if code == 2:
+        assert len(lines) == 1 and ERROR_LINE.match(lines[0]), err
+    if code == 3:
+        assert INTERNAL_LINE.match(lines[-1]), err
+    assert "Traceback" not in err or code == 3
+
+
+class _Alarm(Exception):
+    pass
+
+
+@contextlib.contextmanager
+def _time_limit(seconds: int):
+    def on_alarm(signum, frame):
+        raise _Alarm(f"no exit within {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, on_alarm)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _run_in_process(config_text: str | None, sets: list[str]) -> tuple[int, str]:
+    work = Path(tempfile.mkdtemp(prefix="eyehand-fuzz-"))
+    try:
+        config = ROOT / "configs" / "default.yaml"
+        if config_text is not None:
+            config = work / "config.yaml"
+            config.write_text(config_text, encoding="utf-8", errors="surrogateescape")
+        argv = ["--config", str(config), "--out", str(work / "run")]
+        for text in [*sets, *TINY]:
+            argv += ["--set", text]
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), _time_limit(IN_PROCESS_TIMEOUT_S):
+            try:
+                code = cli.solve_main(argv)
+            except SystemExit as e:  # argparse
+                code = e.code
+        return code, err.getvalue()
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+FUZZ = settings(derandomize=True, database=None, deadline=None, max_examples=120,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+@FUZZ
+@given(sets=st.lists(set_texts, max_size=4))
+def test_fuzzed_set_texts_end_with_a_known_exit(sets):
+    code, err = _run_in_process(None, sets)
+    _check(code, err)
+
+
+@settings(FUZZ, max_examples=60)
+@given(text=config_texts, sets=st.lists(set_texts, max_size=2))
+def test_fuzzed_config_files_end_with_a_known_exit(text, sets):
+    code, err = _run_in_process(text, sets)
+    _check(code, err)
+
+
+@pytest.mark.parametrize("sets", [
+    ["solver.name=fatrop", "model.sigma_h=10", "model.sigma_c=10"],
+    ["solver.name=ipopt", "nlp.warm_start=/dev/null"],
+    ["horizon={N: 12, tau: 1}", "model={l_k: 1.0e-6, mu: 60}", "search.lead_times_s=[60, -60]"],
+    ["model.sigma_h=1e300", "horizon.N=" + "9" * 5000],
+])
+def test_subprocess_runs_never_hang(tmp_path, sets):
+    argv = [sys.executable, "-m", "eyehand_casadi.cli", "--config", "configs/default.yaml", "--out", str(tmp_path / "r")]
+    for text in [*sets, *TINY]:
+        argv += ["--set", text]
+    res = subprocess.run(argv, capture_output=True, text=True, cwd=ROOT, timeout=120)
+    _check(res.returncode, res.stderr)
