@@ -48,13 +48,6 @@ class ConfigError(ValueError):
     """A mistake in the user's configuration: shown as one line, exit code 2."""
 
 
-_SHORT = reprlib.Repr()
-_SHORT.maxstring = 60
-_SHORT.maxother = 60
-_SHORT.maxlist = 6
-_SHORT.maxlevel = 3
-
-
 def clip(text: str, n: int = 80) -> str:
     """A message's prose (e.g. a parser's complaint) cut to n characters, on one line."""
     text = show(str(text))[1:-1] if not str(text).isprintable() else str(text)
@@ -63,8 +56,11 @@ def clip(text: str, n: int = 80) -> str:
 
 def show(value) -> str:
     """A short, one-line repr of a user's value for an error message (whatever its size or depth)."""
+    short = reprlib.Repr()
+    short.maxstring = short.maxother = 60
+    short.maxlist, short.maxlevel = 6, 3
     try:
-        text = _SHORT.repr(value)
+        text = short.repr(value)
     except (ValueError, RecursionError):  # an int with more digits than Python prints
         text = f"<{type(value).__name__} too large to print>"
     return text.encode("unicode_escape").decode("ascii") if not text.isprintable() else text
