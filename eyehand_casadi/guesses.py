@@ -1,6 +1,6 @@
 """Initial guesses for the solvers: hand paths through the gates and gaze schedules.
 
-Local solvers inherit a plan's qualitative shape from their initial guess (MODEL.md: from a
+Local solvers inherit a plan's qualitative shape from their initial guess (docs/model.md: from a
 still gaze they stay in the basin where the eye never moves), so guesses are built to carry the
 candidate structures: hands on straight lines through their gates, and a gaze that jumps between
 scene elements at given times.

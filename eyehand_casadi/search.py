@@ -1,7 +1,7 @@
 """The outer search over gaze schedules that finds the saccadic plan.
 
 From a still gaze every local solver converges to a plan in which the eye never moves, and a
-saccade's timing is inherited from the initial guess (MODEL.md).  So the search builds initial
+saccade's timing is inherited from the initial guess (docs/model.md).  So the search builds initial
 guesses whose gaze jumps between scene elements in plausible orders and at a range of times,
 solves each with a local solver, and keeps the cheapest.  The starts are independent and run on
 all cores.

@@ -86,7 +86,7 @@ def test_default_fixates_first_gate_then_second_gate_then_target(default_run):
     # the right gate is lower: the right hand reaches it first (figure 1)
     assert without_start(s["fixation_order"]) == ["right_gate", "left_gate", "target"]
     assert all(s["gates_passed"].values())
-    # saccadic plan markedly cheaper than the still eye (the trap of MODEL.md)
+    # saccadic plan markedly cheaper than the still eye (the trap of docs/model.md)
     plain = next(st for st in s["starts"] if st["name"] == "plain")
     assert s["cost"] < 0.8 * plain["cost"]
 

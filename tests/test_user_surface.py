@@ -451,6 +451,8 @@ def test_docs_ship_with_the_repository():
         assert eq in model
     default = (ROOT / "eyehand_casadi" / "data" / "default.yaml").read_text()
     assert "MODEL.md" not in default and "docs/model.md" in default
+    for src in (ROOT / "eyehand_casadi").rglob("*.py"):  # docstrings cite the shipped page, not one outside
+        assert "MODEL.md" not in src.read_text(), src
 
 
 def test_pyproject_license_is_an_spdx_string():

@@ -1,6 +1,6 @@
 """Belief costs (paper, section 3.3, eq. 9, with eq. 1: the expectation under the belief).
 
-Scaling in tau (so that N = 150 and N = 300 give nearly the same plan, MODEL.md):
+Scaling in tau (so that N = 150 and N = 300 give nearly the same plan, docs/model.md):
 - action cost a^T M a / tau per step: the displacement a is velocity times tau, so the sum is
   the integral of velocity^T M velocity dt;
 - obstacle cost tau * w_obs * E[delta] per step: the integral of the expected density over time;
@@ -38,7 +38,7 @@ def expected_collision(hand_xy, obstacle_xy, S_pair, p: ModelParameters):
     """E[delta(s_h - s_b)] under the belief: the density of N(m_h - m_b; 0, Sigma_h + Sigma_b).
 
     A fixed obstacle-size variance is added so that the density stays bounded when both the hand
-    and the obstacle are certain (MODEL.md).
+    and the obstacle are certain (docs/model.md).
     """
     S = S_pair + p.obstacle_variance * ca.DM.eye(2)
     return gaussian_density_2d(hand_xy - obstacle_xy, S)
@@ -49,7 +49,7 @@ def obstacle_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
 
     Evaluated at `obstacle_substeps` points along each hand's step (positions s_h + (j/m) a_h,
     weight tau/m each) so that a hand cannot jump over an obstacle between two time steps
-    unseen (tunnelling, MODEL.md).  The belief covariance is the one at the start of the step.
+    unseen (tunnelling, docs/model.md).  The belief covariance is the one at the start of the step.
     """
     m = max(1, int(p.obstacle_substeps))
     total = 0

@@ -17,7 +17,7 @@ def gaze_speed_measure(a_e, p: ModelParameters):
     """|a_e| as eq. 5 uses it.
 
     "paper": sqrt(a.a + eps^2).  At rest it equals eps, so k settles at tau (1 + alpha eps)/(alpha eps)
-    instead of growing (MODEL.md), which forces eps <= 1e-5 and a curvature of ~1e8 at a fixation.
+    instead of growing (docs/model.md), which forces eps <= 1e-5 and a curvature of ~1e8 at a fixation.
     "shifted": the same minus eps, exactly 0 at rest, so k grows by tau per step of a still eye for
     any eps; a larger eps then keeps the curvature moderate.
     """
@@ -35,7 +35,7 @@ def latency_step(k, a_e, p: ModelParameters):
     regimes (k integrates linearly while the eye is still, drops to ~tau during a saccade), but
     smooth without an eps and with a bounded curvature in the eye's step, ~2 k / (v_k tau)^2
     instead of alpha_k k / eps ~ 1e8, which is what makes eq. 5 concave in the eye's step size
-    and keeps second-order solvers heavily regularised (MODEL.md).  The threshold is a speed, so
+    and keeps second-order solvers heavily regularised (docs/model.md).  The threshold is a speed, so
     the reset does not depend on tau.
     """
     if p.latency_model == "gaussian":

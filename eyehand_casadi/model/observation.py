@@ -26,7 +26,7 @@ def saccadic_delay_variance(k, p: ModelParameters):
     """Eq. 7: kd = amplitude (0.5 + t~ / (2 sqrt(t~^2 + 1))), t~ = (mu - k) / l_k.
 
     The paper's amplitude (1000) blinds the eye for the whole trial because the sigmoid's tail
-    decays algebraically (MODEL.md), so the amplitude is a parameter on the scale of sigma_o.
+    decays algebraically (docs/model.md), so the amplitude is a parameter on the scale of sigma_o.
     """
     return p.delay_amplitude * sigmoid((p.mu - k) / p.l_k)
 
@@ -37,7 +37,7 @@ def element_observation_variances(s, p: ModelParameters):
     Eq. 8: vision = kd(k) + g(d), isotropic per element.  For the hands, vision is combined with
     proprioception: "fusion" is the Bayes-optimal combination of two independent channels,
     1 / (1/sigma_p + 1/vision), a smooth cap by sigma_p (the text's "capping"; the printed max
-    contradicts it, MODEL.md).  d is the distance to the gaze s_e (eq. 8's s_h is a typo).
+    contradicts it, docs/model.md).  d is the distance to the gaze s_e (eq. 8's s_h is a typo).
     """
     gaze = s[layout.GAZE:layout.GAZE + 2]
     kd = saccadic_delay_variance(s[layout.K], p)

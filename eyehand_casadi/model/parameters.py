@@ -4,7 +4,7 @@ Every value comes from the packaged config (eyehand_casadi/data/default.yaml, ov
 user's): the dataclasses have no defaults, so there is one home per value.
 
 Units: positions in scene widths (the scene is about the unit square), time in seconds.
-Noise parameters are rates, so that plans do not depend on the time step tau (MODEL.md):
+Noise parameters are rates, so that plans do not depend on the time step tau (docs/model.md):
 - process noise: sigma_h, sigma_c are standard deviations per sqrt(second); one step of length
   tau adds variance sigma^2 * tau (the Brownian scaling Q = tau q^T q of section 2.2);
 - observation noise: sigma_o, sigma_p and the post-saccadic amplitude are noise densities
@@ -45,7 +45,7 @@ class ModelParameters:
     delay_amplitude: float
     mu: float
     l_k: float
-    # Proprioception and how it caps vision for the hands (eq. 8, read as a cap, MODEL.md).
+    # Proprioception and how it caps vision for the hands (eq. 8, read as a cap, docs/model.md).
     sigma_p: float
     proprioceptive_cap: str  # "fusion": 1/(1/sigma_p + 1/v); "none": vision only
     # Costs (eq. 9 and the terminal cost), see costs.py for the tau scaling.
