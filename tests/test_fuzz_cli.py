@@ -43,7 +43,7 @@ KEYS = sorted(_dotted_keys(SCHEMA))
 # Applied after the fuzzed texts: the problem stays tiny and every solver bounded, whatever they set.
 TINY = ["horizon.N=10", "horizon.tau=0.075", "belief=isotropic", "search.enabled=false", "search.workers=1",
         "codegen.enabled=false", "solver.max_iterations=5", "solver.verbose=0", "nlp.max_iter=5", "nlp.max_wall_s=5",
-        "nlp.verbose=false", "output.figures=false", "output.animate=false"]
+        "nlp.verbose=false", "nlp.codegen=false", "output.figures=false", "output.animate=false"]
 
 numbers = st.one_of(
     st.integers(min_value=-10**6, max_value=10**6),
