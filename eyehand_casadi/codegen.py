@@ -65,11 +65,12 @@ class CodegenOptions:
     # Flags of the derivative library and the compiled DDP iteration.  Measured (README,
     # scripts/codegen_flags.py): -O2 evaluates 1.5x faster than -O1 for about the same compile time.
     flags: str = "-O2"
-    # The full belief's generated file is 31 MB, 2.3-3 min to compile at -O0 (over 15 min at -O1),
-    # and the -O0 library evaluates slower than CasADi's virtual machine (51 against 21 ms a stage):
-    # not compiled unless compile_full, then with flags_full.
+    # Belief full: also compile the problem's own derivative library (2.6 MB of C, ~90 s at -O2 on
+    # the 2-core machine under load), with flags_full.  Only the numpy reference and the benchmark's
+    # floor use it; the compiled DDP iteration (its own library, 20-40 s, cached) does not.  (-O0 was
+    # the choice for the old 31 MB MX-AD file.)
     compile_full: bool = False
-    flags_full: str = "-O0"
+    flags_full: str = "-O2"
     # None: $XDG_CACHE_HOME/eyehand-casadi or ~/.cache/eyehand-casadi.
     cache_dir: str | None = None
     # The compiled DDP iteration's stage loops (a few loops of hand-written C).

@@ -123,6 +123,8 @@ SCHEMA: dict[str, Any] = {
         "latency_norm": Field("str", choices=LATENCY_NORMS),
         "sigma_h": NOISE_STD,
         "sigma_c": NOISE_STD,
+        "sigma_gate": NOISE_STD,
+        "sigma_scene": NOISE_STD,
         "sigma_o": POSVAR,
         "eta": between(0.0, 10.0, "a radius in scene widths"),
         "l_d": LENGTH,
@@ -154,6 +156,8 @@ SCHEMA: dict[str, Any] = {
         "hand_variance": between(1e-20, 1.0, "a variance in squared scene widths"),
         "target_variance": between(1e-20, 1.0, "a variance in squared scene widths"),
         "obstacle_variance": between(1e-20, 1.0, "a variance in squared scene widths"),
+        "gate_offset_variance": between(0.0, 1.0, "a variance in squared scene widths"),
+        "scene_offset_variance": between(0.0, 1.0, "a variance in squared scene widths"),
     },
     "solver": {
         "name": Field("str", choices=SOLVERS),
@@ -357,6 +361,12 @@ def _check_scene(cfg: dict):
                 f"scene.gates.{gate}: unreachable, the gate (y = {y_gate:.3g}) must lie between scene.{which} "
                 f"(y = {hand[1]:.3g}) and scene.target (y = {sc['target'][1]:.3g})"
             )
+    if cfg["belief"] != "full":
+        for key in ("model.sigma_gate", "model.sigma_scene", "prior.gate_offset_variance", "prior.scene_offset_variance"):
+            section, name = key.split(".")
+            if cfg[section][name] > 0:
+                raise ConfigError(f"{key}: a shared offset correlates the belief, so it needs belief full "
+                                  f"(belief {cfg['belief']} has no covariances)")
     if cfg["horizon"]["N"] * cfg["horizon"]["tau"] > 60:
         raise ConfigError("horizon: N * tau must be at most 60 s, got %.3g s" % (cfg["horizon"]["N"] * cfg["horizon"]["tau"]))
 
@@ -540,6 +550,7 @@ def scene(cfg: dict) -> Scene:
         obstacles=tuple(tuple(p) for p in gates["left"] + gates["right"]),
         k0=sc["k0"], prior_hand_variance=pr["hand_variance"],
         prior_target_variance=pr["target_variance"], prior_obstacle_variance=pr["obstacle_variance"],
+        prior_gate_offset_variance=pr["gate_offset_variance"], prior_scene_offset_variance=pr["scene_offset_variance"],
     )
 
 

@@ -43,6 +43,11 @@ class OptimalControlProblem:
 
     `functions` holds every symbolic derivative function, keyed by name (see `derivative_functions`);
     code generation may replace them by compiled ones with the same signature.
+
+    `supplied` (optional) replaces CasADi's AD of f where that is impractically large: functions
+    "f" (equal to f), "f_jacobian" (x, u) -> (f_x, f_u) and "f_hessian" (x, u, lam) -> (h_xx, h_uu,
+    h_ux), the Hessian blocks of lam^T f.  The derivative functions and the compiled DDP iteration
+    use them; f itself stays what CasADi differentiates for the NLP.
     """
 
     f: ca.Function
@@ -54,6 +59,7 @@ class OptimalControlProblem:
     state_names: tuple[str, ...] = ()
     control_names: tuple[str, ...] = ()
     functions: dict[str, ca.Function] = field(default_factory=dict)
+    supplied: dict[str, ca.Function] = field(default_factory=dict)
 
     def __post_init__(self):
         self.x0 = np.asarray(self.x0, dtype=float).reshape(-1)
@@ -65,7 +71,7 @@ class OptimalControlProblem:
             raise ValueError(f"N must be >= 1, got {self.N}")
         self.N = int(self.N)
         if not self.functions:
-            self.functions = derivative_functions(self.f, self.l, self.lf)
+            self.functions = derivative_functions(self.f, self.l, self.lf, self.supplied)
             self.functions.update(batched_functions(self.functions, self.N))
         # The buffered evaluators of `_call`, one per function name, built on first use (they
         # hold CasADi buffers, which do not pickle: dropped by __getstate__).
@@ -204,13 +210,17 @@ def _unbatch(raw: dict, N: int, nx: int, nu: int) -> dict[str, np.ndarray]:
     return res
 
 
-def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function) -> dict[str, ca.Function]:
+def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function,
+                         supplied: dict[str, ca.Function] | None = None) -> dict[str, ca.Function]:
     """Every per-stage derivative function a solver of this package uses, symbolic, keyed by name.
 
     f_x, f_u, l_x, l_u, l_xx, l_uu, l_ux; terminal lf_x, lf_xx; the Hessian blocks of
     lam^T f + l (so that DDP's second-order dynamics term never forms the 3-tensor f_xx); and the
     combined functions `stage_derivatives`, `lagrangian_hessian`, `terminal_derivatives`.
+    With `supplied` (see OptimalControlProblem), f and its derivatives are those functions.
     """
+    if supplied:
+        f = supplied["f"]
     x = _sym_like(f, 0, "x")
     u = _sym_like(f, 1, "u")
     nx = x.size1()
@@ -220,16 +230,21 @@ def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function) -> dic
     xf = _sym_like(lf, 0, "xN")
     lf_val = lf(xf)
 
-    f_x = ca.jacobian(f_val, x)
-    f_u = ca.jacobian(f_val, u)
     l_xx, l_x = ca.hessian(l_val, x)
     l_uu, l_u = ca.hessian(l_val, u)
     l_ux = ca.jacobian(ca.gradient(l_val, u), x)
     lf_xx, lf_x = ca.hessian(lf_val, xf)
-    lag = ca.dot(lam, f_val) + l_val
-    h_xx = ca.hessian(lag, x)[0]
-    h_uu = ca.hessian(lag, u)[0]
-    h_ux = ca.jacobian(ca.gradient(lag, u), x)
+    if supplied:
+        f_x, f_u = supplied["f_jacobian"](x, u)
+        hf_xx, hf_uu, hf_ux = supplied["f_hessian"](x, u, lam)
+        h_xx, h_uu, h_ux = hf_xx + l_xx, hf_uu + l_uu, hf_ux + l_ux
+    else:
+        f_x = ca.jacobian(f_val, x)
+        f_u = ca.jacobian(f_val, u)
+        lag = ca.dot(lam, f_val) + l_val
+        h_xx = ca.hessian(lag, x)[0]
+        h_uu = ca.hessian(lag, u)[0]
+        h_ux = ca.jacobian(ca.gradient(lag, u), x)
 
     dense = ca.densify
     fun = {}

@@ -14,9 +14,9 @@ import casadi as ca
 import numpy as np
 
 from .model import layout
-from .model.belief import BeliefRepresentation, make_representation
+from .model.belief import BeliefRepresentation, FullBelief, kalman_update_derivatives, make_representation
 from .model.costs import running_cost, terminal_cost
-from .model.dynamics import mean_step, process_noise_variances
+from .model.dynamics import mean_step, process_noise_covariance, process_noise_variances
 from .model.observation import observation_variances
 from .model.parameters import ModelParameters, Scene
 from .ocp import OptimalControlProblem
@@ -54,6 +54,13 @@ def uncertain_jacobian(p: ModelParameters) -> ca.Function:
     return ca.Function("uncertain_jacobian", [s, a], [J])
 
 
+def _process_noise(p: ModelParameters):
+    """Q for eq. 4: the 14 diagonal entries, or the 14 x 14 matrix when shared offsets correlate it."""
+    if p.sigma_gate > 0 or p.sigma_scene > 0:
+        return ca.DM(process_noise_covariance(p))
+    return ca.DM(process_noise_variances(p))
+
+
 def belief_step(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
     """One step of the nominal-belief EKF: mean by eq. 2/5, covariance by eq. 4.
 
@@ -64,30 +71,90 @@ def belief_step(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
     """
     s_next = mean_step(s, a, p)
     F = uncertain_jacobian(p)(s, a)
-    Q = ca.DM(process_noise_variances(p))
     W = observation_variances(s, p)
-    P_next = rep.covariance_update(P, F, Q, W)
+    P_next = rep.covariance_update(P, F, _process_noise(p), W)
     return s_next, P_next
 
 
-def build_problem(params: ModelParameters, scene: Scene, N: int, belief: str = "isotropic") -> EyeHandProblem:
-    """The eye-hand belief-space problem as CasADi functions f(x, u), l(x, u), lf(x)."""
-    rep = make_representation(belief)
+def full_belief_dynamics(p: ModelParameters, rep: FullBelief, f: ca.Function) -> dict[str, ca.Function]:
+    """The full belief's dynamics f (MX) with closed-form derivatives, for
+    ocp.OptimalControlProblem's `supplied`: f, f_jacobian (x, u) -> (f_x, f_u) and
+    f_hessian (x, u, lam) -> the Hessian blocks of lam^T f.
+
+    The covariance part is eq. 4's map phi(y) of y = (packed H, W), H = F Sigma F^T + Q and
+    W = W(s), whose derivatives are closed forms (`belief.kalman_update_derivatives`); the chain rule
+    through y is small SX AD:  f_z = phi_y y_z  and
+        d^2 (lam^T phi(y(z))) / dz^2 = y_z^T phi_yy(lam) y_z + d^2 (mu^T y) / dz^2,  mu = phi_y^T lam,
+    (mu held fixed in the second term).  F_s must be constant (it is the identity here), so that H is
+    linear in Sigma.
+    """
     nx = layout.NX_MEAN + rep.size
-    # The full covariance is differentiated at the matrix level (MX); the compact forms are small
-    # scalar expressions, fastest as SX.
-    sym = ca.MX if rep.name == "full" else ca.SX
-    x = sym.sym("x", nx)
-    u = sym.sym("u", layout.NU)
+    nm, nH = layout.NX_MEAN, rep.size
+    # the mean dynamics and y(z), with their derivatives, in SX
+    x, u = ca.SX.sym("x", nx), ca.SX.sym("u", layout.NU)
+    z = ca.vertcat(x, u)
+    s, P = x[:nm], x[nm:]
+    lam_s, mu = ca.SX.sym("lam_s", nm), ca.SX.sym("mu", nH + layout.N_UNCERTAIN)
+    s_next = mean_step(s, u, p)
+    F = uncertain_jacobian(p)(s, u)
+    if not all(F.nz[i].is_constant() for i in range(F.nnz())):
+        raise ValueError("the full belief's closed-form derivatives need a constant F_s")
+    Q = _process_noise(p)
+    H = ca.mtimes([F, rep.covariance(P), F.T]) + (ca.diag(Q) if Q.shape[1] == 1 else Q)
+    y = ca.vertcat(rep._pack(H), observation_variances(s, p))
+    parts = ca.Function("belief_parts", [x, u, lam_s, mu],
+                        [y, ca.jacobian(s_next, z), ca.jacobian(y, z),
+                         ca.hessian(ca.dot(lam_s, s_next), z)[0] + ca.hessian(ca.dot(mu, y), z)[0]])
+    # eq. 4's derivatives at the matrix level (MX)
+    xm, um, lam = ca.MX.sym("x", nx), ca.MX.sym("u", layout.NU), ca.MX.sym("lam", nx)
+    zero_mu = ca.MX.zeros(mu.numel())
+    y_val, mean_z, y_z, _ = parts(xm, um, ca.MX.zeros(nm), zero_mu)
+    Hm = ca.reshape(ca.mtimes(rep._unpack, y_val[:nH]), layout.N_UNCERTAIN, layout.N_UNCERTAIN)
+    J_H, J_W, HH, HW, WW = kalman_update_derivatives(Hm, y_val[nH:], lam[nm:], rep._pack_map, rep._unpack)
+    phi_y = ca.horzcat(J_H, J_W)
+    f_z = ca.vertcat(mean_z, ca.mtimes(phi_y, y_z))
+    h_chain = parts(xm, um, lam[:nm], ca.mtimes(phi_y.T, lam[nm:]))[3]
+    phi_yy = ca.blockcat([[HH, HW], [HW.T, WW]])
+    h = ca.mtimes([y_z.T, phi_yy, y_z]) + h_chain
+    return {
+        "f": f,
+        "f_jacobian": ca.Function("f_jacobian", [xm, um], [f_z[:, :nx], f_z[:, nx:]], ["x", "u"], ["f_x", "f_u"]),
+        "f_hessian": ca.Function("f_hessian", [xm, um, lam], [h[:nx, :nx], h[nx:, nx:], h[nx:, :nx]],
+                                 ["x", "u", "lam"], ["h_xx", "h_uu", "h_ux"]),
+    }
+
+
+def build_problem(params: ModelParameters, scene: Scene, N: int, belief: str = "isotropic") -> EyeHandProblem:
+    """The eye-hand belief-space problem as CasADi functions f(x, u), l(x, u), lf(x).
+
+    For the full belief, f is MX (an LDL^T solve; the NLP differentiates it at the matrix level) with
+    closed-form derivatives supplied (`full_belief_dynamics`, what DDP and the generated code use);
+    l and lf are SX for every representation.
+    """
+    rep = make_representation(belief)
+    correlated = scene.correlated or params.sigma_gate > 0 or params.sigma_scene > 0
+    if correlated and rep.name != "full":
+        raise ValueError(f"shared offsets correlate the belief; belief {rep.name!r} has no covariances, use 'full'")
+    nx = layout.NX_MEAN + rep.size
+    x = ca.SX.sym("x", nx)
+    u = ca.SX.sym("u", layout.NU)
     s, P = x[: layout.NX_MEAN], x[layout.NX_MEAN:]
-    s_next, P_next = belief_step(s, P, u, rep, params)
-    f = ca.Function("belief_step", [x, u], [ca.vertcat(s_next, P_next)], ["x", "u"], ["x_next"])
+    supplied = {}
+    if rep.name == "full":
+        xm, um = ca.MX.sym("x", nx), ca.MX.sym("u", layout.NU)
+        f = ca.Function("belief_step", [xm, um], [ca.vertcat(*belief_step(xm[: layout.NX_MEAN], xm[layout.NX_MEAN:],
+                                                                           um, rep, params))], ["x", "u"], ["x_next"])
+        supplied = full_belief_dynamics(params, rep, f)
+    else:
+        s_next, P_next = belief_step(s, P, u, rep, params)
+        f = ca.Function("belief_step", [x, u], [ca.vertcat(s_next, P_next)], ["x", "u"], ["x_next"])
     l = ca.Function("running_cost", [x, u], [running_cost(s, P, u, rep, params)], ["x", "u"], ["l"])
     lf = ca.Function("terminal_cost", [x], [terminal_cost(s, P, rep, params)], ["x"], ["lf"])
-    x0 = np.concatenate([scene.initial_mean(), rep.pack_prior(scene.initial_variances())])
+    prior = rep.pack_covariance(scene.initial_covariance()) if correlated else rep.pack_prior(scene.initial_variances())
+    x0 = np.concatenate([scene.initial_mean(), prior])
     names = layout.STATE_NAMES + tuple(f"P{i}" for i in range(rep.size))
     ocp = OptimalControlProblem(
         f=f, l=l, lf=lf, x0=x0, N=N, name=f"eyehand_{rep.name}",
-        state_names=names, control_names=layout.CONTROL_NAMES,
+        state_names=names, control_names=layout.CONTROL_NAMES, supplied=supplied,
     )
     return EyeHandProblem(ocp=ocp, params=params, scene=scene, representation=rep)

@@ -260,7 +260,7 @@ def main(argv=None) -> int:
                     help="reuse the runs already in --out that were solved from the same config (tables only)")
     args = ap.parse_args(argv)
 
-    paths = sorted(Path(args.scenes).glob("*.yaml"))
+    paths = sorted(Path(args.scenes).glob("[0-9][0-9]_*.yaml"))  # the 12 numbered scenes of the experiment
     if args.only:
         paths = [p for p in paths if any(s in p.stem for s in args.only)]
     if not paths:

@@ -138,22 +138,73 @@ def _forward_substitution(L, B):
     return ca.vertcat(*rows)
 
 
-def _back_substitution(U, B):
-    """Solve U X = B for upper-triangular U."""
-    n = U.size1()
-    rows = [None] * n
-    for i in reversed(range(n)):
-        acc = B[i, :]
-        for j in range(i + 1, n):
-            acc = acc - U[i, j] * rows[j]
-        rows[i] = acc / U[i, i]
-    return ca.vertcat(*rows)
+def kalman_update(H, W):
+    """Eq. 4 on SX: Sigma' = H - H (H + W)^-1 H with W diagonal, in Joseph form.
+
+    G = (H + W)^-1 from an unrolled Cholesky factor of the innovation covariance H + W (symmetric
+    positive definite) and a triangular inverse; the gain K = H G and A = I - K, formed as W G:
+    since (H + W) G = I, W G equals I - H G exactly, and the product stays accurate where K ~ I (in
+    the fovea, W << H), where I - K would cancel.  Sigma' = A H A^T + K W K^T (Joseph form: a sum
+    of two congruences, symmetric positive semidefinite in floating point), symmetrised.
+    """
+    n = H.size1()
+    L = ca.chol(H + ca.diag(W)).T  # casadi's chol returns the upper factor R, S = R^T R
+    L_inv = _forward_substitution(L, ca.SX.eye(n))
+    G = ca.mtimes(L_inv.T, L_inv)
+    K = ca.mtimes(H, G)
+    A = ca.mtimes(ca.diag(W), G)
+    new = ca.mtimes([A, H, A.T]) + ca.mtimes([K, ca.diag(W), K.T])
+    return 0.5 * (new + new.T)
+
+
+def kalman_update_derivatives(H, W, lam, pack, unpack):
+    """Closed-form first and second derivatives of eq. 4's map (H, W) -> Sigma' (MX, packed).
+
+    H: 14 x 14 (symmetric), W: the 14 diagonal entries, lam: a covector of packed Sigma' (105);
+    pack (105 x 196), unpack (196 x 105): the constant maps between packed and vec form.
+    With S = H + W, G = S^-1, K = H G, A = I - K = W G, the differential is
+        d Sigma' = A dH A^T + K dW K^T,
+    so with vec(A X B^T) = (B (x) A) vec(X):  J_H = pack (A (x) A) unpack,  J_W[:, c] = pack vec(k_c k_c^T).
+    With Lam the symmetric matrix of lam (lam^T packed(X) = <Lam, X>) and u = A dH - K dW, the second
+    differential of <Lam, Sigma'> is  -2 <u1, Lam u2 G>, i.e. with M = A^T Lam A, N = A^T Lam K,
+    R = K^T Lam K:
+        HH = -2 unpack^T (G (x) M) unpack,   HW[:, c] = 2 unpack^T vec(n_c g_c^T),   WW = -2 R o G.
+    Matrix products of 14 x 14 and 196 x 196 blocks, generated as loops, against O(n^6) scalar
+    operations for CasADi's AD of the factorisation (about 8 million SX nodes for the Hessian).
+    G comes from an LDL^T factorisation of S (symmetric positive definite: S >= W > 0), symmetrised.
+
+    Returns (J_H (105 x 105), J_W (105 x 14), HH (105 x 105), HW (105 x 14), WW (14 x 14)).
+    """
+    n = H.size1()
+    S = H + ca.diag(W)
+    G = ca.solve(S, ca.MX.eye(n), "ldl")
+    G = 0.5 * (G + G.T)
+    K = ca.mtimes(H, G)
+    A = ca.repmat(W, 1, n) * G
+    Lt = ca.reshape(ca.mtimes(pack.T, lam), n, n)  # lam on the lower triangle
+    Lam = 0.5 * (Lt + Lt.T)
+    M = ca.mtimes([A.T, Lam, A])
+    N = ca.mtimes([A.T, Lam, K])
+    R = ca.mtimes([K.T, Lam, K])
+    diag_cols = np.zeros((n * n, n))
+    diag_cols[np.arange(n) * (n + 1), np.arange(n)] = 1.0  # columns c (n + 1) of a Kronecker product
+    sel = ca.DM(ca.sparsify(ca.DM(diag_cols)))
+    J_H = ca.mtimes([pack, ca.kron(A, A), unpack])
+    J_W = ca.mtimes([pack, ca.kron(K, K), sel])
+    HH = -2 * ca.mtimes([unpack.T, ca.kron(G, M), unpack])
+    HW = 2 * ca.mtimes([unpack.T, ca.kron(G, N), sel])
+    WW = -2 * R * G
+    return J_H, J_W, HH, HW, WW
 
 
 class FullBelief(BeliefRepresentation):
-    """Sigma packed as its lower triangle.  Built in MX by the problem (see problem.py): scalar SX
-    expansion of a 14 x 14 factorisation and its second derivatives has ~8 million nodes, while
-    matrix-level MX differentiation keeps the generated code at about 1 MB."""
+    """Sigma packed as its lower triangle (the general EKF; a prior or process noise with
+    correlations, e.g. the shared offsets of config prior.gate_offset_variance, needs it).
+
+    The problem builds its update in MX (an LDL^T solve, which the NLP differentiates at the
+    matrix level) and hands the solvers the closed-form derivatives of `kalman_update_derivatives`
+    (problem.full_belief_dynamics); CasADi's scalar AD of the factorisation would have ~8 million
+    SX nodes.  On SX symbols the update is `kalman_update` (an unrolled Cholesky factorisation)."""
 
     name = "full"
     size = N_UNC * (N_UNC + 1) // 2
@@ -178,25 +229,27 @@ class FullBelief(BeliefRepresentation):
     def _pack(self, S):
         return ca.mtimes(self._pack_map, ca.vec(S))
 
+    def pack_covariance(self, Sigma: np.ndarray) -> np.ndarray:
+        """Belief parameters of a (dense, symmetric) 14 x 14 prior covariance."""
+        S = np.asarray(Sigma, dtype=float)
+        return (0.5 * (S + S.T))[_TRIL].copy()
+
     def covariance_update(self, P, F, Q, W):
         Sigma = self.covariance(P)
-        H = ca.mtimes([F, Sigma, F.T]) + ca.diag(Q)
-        Wm = ca.diag(W)
-        S = H + Wm
-        # K^T = S^-1 H (S, H symmetric).  S is symmetric positive definite: an LDL^T solve (MX) or a
-        # Cholesky factor with triangular substitutions (SX), never an explicit inverse.
+        Qm = ca.diag(Q) if Q.shape[1] == 1 else Q
+        H = ca.mtimes([F, Sigma, F.T]) + Qm
         if isinstance(P, ca.MX):
-            Kt = ca.solve(S, H, "ldl")
-        else:
-            L = ca.chol(S).T  # casadi's chol returns the upper factor R, S = R^T R
-            Kt = _back_substitution(L.T, _forward_substitution(L, H))
-        K = Kt.T
-        IK = ca.DM.eye(N_UNC) - K
-        # Joseph form: Sigma' = (I-K) H (I-K)^T + K W K^T.  A sum of two congruences, so Sigma'
-        # stays symmetric positive semidefinite in floating point, unlike H - H S^-1 H, which can
-        # lose definiteness by cancellation; the explicit symmetrisation removes rounding asymmetry.
-        new = ca.mtimes([IK, H, IK.T]) + ca.mtimes([K, Wm, K.T])
-        return self._pack(0.5 * (new + new.T))
+            # MX: differentiated at the matrix level (the NLP's f).  K^T = S^-1 H by an LDL^T solve of
+            # S = H + W, symmetric positive definite; never an explicit inverse.
+            Wm = ca.diag(W)
+            K = ca.solve(H + Wm, H, "ldl").T
+            IK = ca.DM.eye(N_UNC) - K
+            # Joseph form: Sigma' = (I-K) H (I-K)^T + K W K^T.  A sum of two congruences, so Sigma'
+            # stays symmetric positive semidefinite in floating point, unlike H - H S^-1 H, which can
+            # lose definiteness by cancellation; the explicit symmetrisation removes rounding asymmetry.
+            new = ca.mtimes([IK, H, IK.T]) + ca.mtimes([K, Wm, K.T])
+            return self._pack(0.5 * (new + new.T))
+        return self._pack(kalman_update(H, W))
 
     def variances(self, P):
         return ca.diag(self.covariance(P))

@@ -59,3 +59,10 @@ def process_noise_variances(p: ModelParameters) -> np.ndarray:
     """
     q = [p.sigma_h**2] * 4 + [p.sigma_c**2] * 10
     return np.asarray(q) * p.tau
+
+
+def process_noise_covariance(p: ModelParameters) -> np.ndarray:
+    """Q as a 14 x 14 matrix: the independent variances plus the shared offsets' random walks
+    (sigma_gate, sigma_scene; variance sigma^2 tau per step, as above)."""
+    return np.diag(process_noise_variances(p)) + layout.shared_offset_covariance(
+        p.sigma_gate**2 * p.tau, p.sigma_scene**2 * p.tau)

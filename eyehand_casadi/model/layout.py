@@ -7,6 +7,8 @@ elements) do.
 """
 from __future__ import annotations
 
+import numpy as np
+
 NX_MEAN = 17
 NU = 6
 
@@ -39,3 +41,23 @@ GATES = (
 ELEMENT_OF_HAND = (0, 1)
 ELEMENT_OF_TARGET = 2
 ELEMENT_OF_OBSTACLE = (3, 4, 5, 6)
+
+# Elements that share a common uncertain offset in the correlated scenes (config
+# prior.gate_offset_variance / model.sigma_gate: each gate's two obstacles, a rigid gate;
+# prior.scene_offset_variance / model.sigma_scene: target and obstacles, the display's registration
+# relative to the hands).
+GATE_ELEMENTS = ((3, 4), (5, 6))
+SCENE_ELEMENTS = (2, 3, 4, 5, 6)
+
+
+def shared_offset_covariance(gate_variance: float, scene_variance: float):
+    """14 x 14 covariance (variance-vector order) of the shared offsets: an offset o ~ N(0, v I_2)
+    added to every element of a group contributes v J J^T, J (14 x 2) stacking one I_2 per element."""
+    C = np.zeros((N_UNCERTAIN, N_UNCERTAIN))
+    for v, groups in ((gate_variance, GATE_ELEMENTS), (scene_variance, (SCENE_ELEMENTS,))):
+        for group in groups:
+            J = np.zeros((N_UNCERTAIN, 2))
+            for e in group:
+                J[2 * e:2 * e + 2] = np.eye(2)
+            C += v * J @ J.T
+    return C

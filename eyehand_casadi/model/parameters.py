@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import layout
+
 # Choice lists of the model's options, defined once (the config schema imports them).
 LATENCY_MODELS = ("paper", "gaussian")
 LATENCY_NORMS = ("paper", "shifted")
@@ -36,6 +38,10 @@ class ModelParameters:
     # Process noise (std per sqrt(s)).
     sigma_h: float
     sigma_c: float
+    # Shared offsets (std per sqrt(s)) of each gate's two obstacles and of the whole scene relative
+    # to the hands (correlated process noise; > 0 needs the full belief).
+    sigma_gate: float
+    sigma_scene: float
     # Eq. 6: foveation.
     sigma_o: float
     eta: float
@@ -75,6 +81,9 @@ class Scene:
     prior_hand_variance: float
     prior_target_variance: float
     prior_obstacle_variance: float
+    # Variances of the shared offsets in the prior (correlations; > 0 needs the full belief).
+    prior_gate_offset_variance: float
+    prior_scene_offset_variance: float
 
     def initial_mean(self) -> np.ndarray:
         """The 17-vector of the prior mean, in layout.STATE_NAMES order."""
@@ -88,3 +97,12 @@ class Scene:
         v = [self.prior_hand_variance] * 4 + [self.prior_target_variance] * 2
         v += [self.prior_obstacle_variance] * 8
         return np.asarray(v, dtype=float)
+
+    def initial_covariance(self) -> np.ndarray:
+        """The 14 x 14 prior covariance: the independent variances plus the shared offsets'."""
+        return np.diag(self.initial_variances()) + layout.shared_offset_covariance(
+            self.prior_gate_offset_variance, self.prior_scene_offset_variance)
+
+    @property
+    def correlated(self) -> bool:
+        return self.prior_gate_offset_variance > 0 or self.prior_scene_offset_variance > 0

@@ -29,6 +29,12 @@ generated kernels through their C entry points: it walks the stages in place in 
 arrays (no copies, no CasADi virtual machine per stage) and stops the backward sweep at the first
 failed factorisation, like the reference.  Python reaches the driver through ctypes.
 
+A problem that supplies f's derivatives (`OptimalControlProblem.supplied`, e.g. the full
+covariance belief, nx = 122) gets the kernels of `dense_iteration_kernels` instead: the same
+signatures and driver, the second-order term evaluated inside the sweep as the supplied Hessian of
+lam^T f at lam = V'_x (T would have ~600 thousand nonzeros per stage), and the sweep's dense
+algebra as matrix products generated as loops.
+
 Where the compiled path does not reproduce the reference by itself -- the certificate pass with an
 indefinite Quu (`allow_indefinite`, a least-squares solve at the failing stages), or the minimum
 eigenvalue of a vxx-regularised Quu -- `CompiledIteration.backward` calls the numpy reference.
@@ -60,10 +66,16 @@ KERNELS = ("linearize", "sweep_step", "terminal", "rollout_step")
 # ------------------------------------------------------------------------------------------------
 # The per-stage kernels (symbolic)
 # ------------------------------------------------------------------------------------------------
-def sx_model(problem):
+def sx_model_costs(problem):
+    """problem.l, lf as SX functions (expanded from MX when possible), else None."""
+    return sx_model(problem, ("l", "lf"))
+
+
+def sx_model(problem, names=("f", "l", "lf")):
     """problem.f, l, lf as SX functions (expanded from MX when possible), else None."""
     out = []
-    for fn in (problem.f, problem.l, problem.lf):
+    for name in names:
+        fn = getattr(problem, name)
         if fn.is_a("SXFunction"):
             out.append(fn)
             continue
@@ -127,9 +139,10 @@ def _symmetric_from_lower(M, n):
 
 class KernelLayout:
     """Sparsity patterns and offsets of the per-stage data vector d of `linearize`:
-    d = [nonzeros of F (sp_F), l_z (nz), nonzeros of tril(l_zz) on sp_H, nonzeros of T (sp_T)]."""
+    d = [nonzeros of F (sp_F), l_z (nz), nonzeros of tril(l_zz) on sp_H, nonzeros of T (sp_T),
+    (x_k, u_k) (n_xu = nz when the sweep evaluates the second-order term itself, else 0)]."""
 
-    def __init__(self, nx, nu, sp_F, sp_H, sp_T):
+    def __init__(self, nx, nu, sp_F, sp_H, sp_T, n_xu=0):
         self.nx, self.nu, self.nz = nx, nu, nx + nu
         self.sp_F, self.sp_H, self.sp_T = sp_F, sp_H, sp_T
         self.nF, self.nH = sp_F.nnz(), sp_H.nnz()
@@ -138,7 +151,9 @@ class KernelLayout:
         self.o_lz = self.o_F + self.nF
         self.o_H = self.o_lz + self.nz
         self.o_T = self.o_H + self.nH
-        self.nd = self.o_T + self.nT
+        self.o_xu = self.o_T + self.nT
+        self.n_xu = n_xu
+        self.nd = self.o_xu + n_xu
 
 
 def _nz(M):
@@ -169,6 +184,10 @@ def iteration_kernels(problem, method: str = "ddp", regularization: str = "quu",
         raise ValueError("value_update='reduced' holds for regularization 'quu' only")
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if {"f", "f_jacobian", "f_hessian"} <= set(problem.supplied):
+        if sx_model_costs(problem) is None:
+            return None
+        return dense_iteration_kernels(problem, method, regularization, value_update)
     sx = sx_model(problem)
     if sx is None:
         return None
@@ -287,6 +306,111 @@ def _rollout_kernel(f, l, nx, nu):
         "rollout_step", [xs, uref, ks, Kt, xref, alpha], [f(xs, us), us, l(xs, us)],
         ["x", "uref", "k", "Kt", "xref", "alpha"], ["x_next", "u", "l"],
     )
+
+
+def _gains_function(nu: int, nx: int) -> ca.Function:
+    """SX helper of the dense sweep: the regularised Quu's unrolled Cholesky factorisation, the
+    gains k = -Quu_r^-1 Qu, K = -Quu_r^-1 Qux_r and the count of pivots that are not > 0."""
+    Quu = ca.SX.sym("Quu", nu, nu)
+    Qu = ca.SX.sym("Qu", nu)
+    Qux_r = ca.SX.sym("Qux_r", nu, nx)
+    Quu_r = _symmetric_from_lower(Quu, nu)
+    Lc, inv, pivots = _cholesky(Quu_r, nu)
+    fail = ca.SX(0)
+    for p in pivots:
+        fail = fail + (1 - (p > 0))
+    kK = -_chol_solve(Lc, inv, ca.horzcat(Qu, Qux_r), nu)
+    return ca.Function("sweep_gains", [Quu, Qu, Qux_r], [kK[:, 0], kK[:, 1:], fail])
+
+
+def dense_iteration_kernels(problem, method: str, regularization: str, value_update: str
+                            ) -> tuple[dict[str, ca.Function], KernelLayout]:
+    """The kernels of `iteration_kernels` for a problem whose f comes with supplied derivatives
+    (problem.supplied, e.g. the full covariance, nx = 122), in a form that stays small:
+
+    * the second-order term is evaluated inside the sweep, h_zz(V'_x) = the supplied Hessian of
+      lam^T f at lam = V'_x (a Hessian-vector contraction, exact DDP) plus l_zz, instead of the
+      linear map T (whose nonzeros grow as nx^3: ~600 thousand per stage here); the data vector
+      carries (x_k, u_k) for it;
+    * the sweep's dense algebra (F^T V'xx F, the value update) is MX matrix products, generated as
+      loops rather than unrolled scalar code (~3 million scalar products per stage at nx = 122);
+    * f, its Jacobian and Hessian are the supplied functions (matrix-level MX), called, so the
+      generated file holds each once.
+    """
+    sup = problem.supplied
+    f_val, f_jac, f_hess = sup["f"], sup["f_jacobian"], sup["f_hessian"]
+    l, lf = sx_model_costs(problem)
+    nx, nu = problem.nx, problem.nu
+    nz = nx + nu
+    kern = {}
+    # --- linearisation (MX around the supplied functions; l's derivatives by SX AD) ------------------
+    xs_, us_ = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+    lv = l(xs_, us_)
+    zs_ = ca.vertcat(xs_, us_)
+    H_l = ca.tril(ca.hessian(lv, zs_)[0])
+    cost_derivatives = ca.Function("cost_derivatives", [xs_, us_], [ca.densify(ca.gradient(lv, zs_)), _nz(H_l)])
+    M = ca.MX
+    x, u = M.sym("x", nx), M.sym("u", nu)
+    F = ca.horzcat(*f_jac(x, u))
+    l_z, H_l_nz = cost_derivatives(x, u)
+    lay = KernelLayout(nx, nu, F.sparsity(), H_l.sparsity(), None, n_xu=nz if method == "ddp" else 0)
+    data = [F.nz[:], l_z, H_l_nz] + ([x, u] if method == "ddp" else [])
+    kern["linearize"] = ca.Function("linearize", [x, u], [ca.densify(f_val(x, u)), ca.vertcat(*data)],
+                                    ["x", "u"], ["f", "d"])
+    # --- one step of the backward recursion (MX) ----------------------------------------------------
+    Vx1, Vxx1, dV = M.sym("Vx_next", nx), M.sym("Vxx_next", nx, nx), M.sym("dV_in", 2)
+    d, mu_q, mu_v = M.sym("d", lay.nd), M.sym("mu_quu"), M.sym("mu_vxx")
+    Fm = M(lay.sp_F, d[lay.o_F: lay.o_F + lay.nF])
+    fx, fu = Fm[:, :nx], Fm[:, nx:]
+    lz = d[lay.o_lz: lay.o_lz + nz]
+    Hl = ca.densify(M(lay.sp_H, d[lay.o_H: lay.o_H + lay.nH]))
+    Hzz = Hl + Hl.T - ca.diag(ca.diag(Hl))
+    if method == "ddp":
+        xk, uk = d[lay.o_xu: lay.o_xu + nx], d[lay.o_xu + nx: lay.o_xu + nz]
+        h_xx, h_uu, h_ux = f_hess(xk, uk, Vx1)
+        Hzz = Hzz + ca.blockcat([[h_xx, h_ux.T], [h_ux, h_uu]])
+    Qz = lz + ca.mtimes(Fm.T, Vx1)
+    FtV = ca.mtimes(Fm.T, Vxx1)
+    Qzz = Hzz + ca.mtimes(FtV, Fm)
+    Qzz = 0.5 * (Qzz + Qzz.T)
+    Qx, Qu = Qz[:nx], Qz[nx:]
+    Qxx, Qux, Quu = Qzz[:nx, :nx], Qzz[nx:, :nx], Qzz[nx:, nx:]
+    if regularization == "quu":
+        Quu_r, Qux_r = Quu + mu_q * M.eye(nu), Qux
+    else:
+        Quu_r = Quu + mu_v * ca.mtimes(fu.T, fu)
+        Qux_r = Qux + mu_v * ca.mtimes(fu.T, fx)
+    kk, KK, fail = _gains_function(nu, nx)(Quu_r, Qu, Qux_r)
+    Quu_k = ca.mtimes(Quu, kk)
+    Vx = Qx + ca.mtimes(KK.T, Quu_k + Qu) + ca.mtimes(Qux.T, kk)
+    if value_update == "tassa":
+        KtQux = ca.mtimes(KK.T, Qux)
+        V = Qxx + ca.mtimes(KK.T, ca.mtimes(Quu, KK)) + KtQux + KtQux.T
+    else:
+        V = Qxx - ca.mtimes(KK.T, ca.mtimes(Quu + 2 * mu_q * M.eye(nu), KK))
+    Vxx = 0.5 * (V + V.T)
+    dV_new = ca.vertcat(dV[0] + ca.dot(kk, Qu), dV[1] + 0.5 * ca.dot(kk, Quu_k))
+    kern["sweep_step"] = ca.Function(
+        "sweep_step", [Vx1, Vxx1, dV, d, mu_q, mu_v],
+        [Vx, Vxx, dV_new, kk, KK.T, fail, Quu],
+        ["Vx_next", "Vxx_next", "dV_in", "d", "mu_quu", "mu_vxx"], ["Vx", "Vxx", "dV", "k", "Kt", "fail", "Quu"],
+    )
+    # --- terminal cost (sparse SX, densified by a loop) and the closed-loop rollout ------------------
+    xN = ca.SX.sym("xN", nx)
+    lfv = lf(xN)
+    lf_xx, lf_x = ca.hessian(lfv, xN)
+    terminal_sx = ca.Function("terminal_derivatives", [xN], [lfv, lf_x, lf_xx])
+    xNm = M.sym("xN", nx)
+    kern["terminal"] = ca.Function("terminal", [xNm], [ca.densify(v) for v in terminal_sx(xNm)],
+                                   ["x"], ["lf", "lf_x", "lf_xx"])
+    xs, uref, ks = M.sym("x", nx), M.sym("uref", nu), M.sym("k", nu)
+    Kt, xref, alpha = M.sym("Kt", nx, nu), M.sym("xref", nx), M.sym("alpha")
+    us = (alpha * ks + uref) + ca.mtimes(Kt.T, xs - xref)
+    kern["rollout_step"] = ca.Function(
+        "rollout_step", [xs, uref, ks, Kt, xref, alpha], [f_val(xs, us), us, l(xs, us)],
+        ["x", "uref", "k", "Kt", "xref", "alpha"], ["x_next", "u", "l"],
+    )
+    return kern, lay
 
 
 # ------------------------------------------------------------------------------------------------
