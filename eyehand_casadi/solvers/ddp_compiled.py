@@ -154,6 +154,7 @@ class KernelLayout:
         self.o_xu = self.o_T + self.nT
         self.n_xu = n_xu
         self.nd = self.o_xu + n_xu
+        self.dense_products = False  # True: the driver forms F^T V'xx F (F dense), kernel input 6
 
 
 def _nz(M):
@@ -332,8 +333,10 @@ def dense_iteration_kernels(problem, method: str, regularization: str, value_upd
       lam^T f at lam = V'_x (a Hessian-vector contraction, exact DDP) plus l_zz, instead of the
       linear map T (whose nonzeros grow as nx^3: ~600 thousand per stage here); the data vector
       carries (x_k, u_k) for it;
-    * the sweep's dense algebra (F^T V'xx F, the value update) is MX matrix products, generated as
-      loops rather than unrolled scalar code (~3 million scalar products per stage at nx = 122);
+    * F is stored dense and F^T V'xx F (~2.5 million multiply-adds per stage at nx = 122) is formed
+      by the C driver (`congruence`: contiguous, vectorisable loops, the lower triangle only) and
+      handed to the sweep kernel as an extra input; the rest of its algebra (the value update) is
+      MX matrix products, generated as loops rather than unrolled scalar code;
     * f, its Jacobian and Hessian are the supplied functions (matrix-level MX), called, so the
       generated file holds each once.
     """
@@ -351,9 +354,10 @@ def dense_iteration_kernels(problem, method: str, regularization: str, value_upd
     cost_derivatives = ca.Function("cost_derivatives", [xs_, us_], [ca.densify(ca.gradient(lv, zs_)), _nz(H_l)])
     M = ca.MX
     x, u = M.sym("x", nx), M.sym("u", nu)
-    F = ca.horzcat(*f_jac(x, u))
+    F = ca.densify(ca.horzcat(*f_jac(x, u)))  # dense (column-major) for the driver's F^T V'xx F
     l_z, H_l_nz = cost_derivatives(x, u)
     lay = KernelLayout(nx, nu, F.sparsity(), H_l.sparsity(), None, n_xu=nz if method == "ddp" else 0)
+    lay.dense_products = True
     data = [F.nz[:], l_z, H_l_nz] + ([x, u] if method == "ddp" else [])
     kern["linearize"] = ca.Function("linearize", [x, u], [ca.densify(f_val(x, u)), ca.vertcat(*data)],
                                     ["x", "u"], ["f", "d"])
@@ -369,10 +373,9 @@ def dense_iteration_kernels(problem, method: str, regularization: str, value_upd
         xk, uk = d[lay.o_xu: lay.o_xu + nx], d[lay.o_xu + nx: lay.o_xu + nz]
         h_xx, h_uu, h_ux = f_hess(xk, uk, Vx1)
         Hzz = Hzz + ca.blockcat([[h_xx, h_ux.T], [h_ux, h_uu]])
+    FtVF = M.sym("FtVF", nz, nz)  # F^T V'xx F, formed by the driver (`congruence`, symmetric)
     Qz = lz + ca.mtimes(Fm.T, Vx1)
-    FtV = ca.mtimes(Fm.T, Vxx1)
-    Qzz = Hzz + ca.mtimes(FtV, Fm)
-    Qzz = 0.5 * (Qzz + Qzz.T)
+    Qzz = Hzz + FtVF
     Qx, Qu = Qz[:nx], Qz[nx:]
     Qxx, Qux, Quu = Qzz[:nx, :nx], Qzz[nx:, :nx], Qzz[nx:, nx:]
     if regularization == "quu":
@@ -391,9 +394,10 @@ def dense_iteration_kernels(problem, method: str, regularization: str, value_upd
     Vxx = 0.5 * (V + V.T)
     dV_new = ca.vertcat(dV[0] + ca.dot(kk, Qu), dV[1] + 0.5 * ca.dot(kk, Quu_k))
     kern["sweep_step"] = ca.Function(
-        "sweep_step", [Vx1, Vxx1, dV, d, mu_q, mu_v],
+        "sweep_step", [Vx1, Vxx1, dV, d, mu_q, mu_v, FtVF],
         [Vx, Vxx, dV_new, kk, KK.T, fail, Quu],
-        ["Vx_next", "Vxx_next", "dV_in", "d", "mu_quu", "mu_vxx"], ["Vx", "Vxx", "dV", "k", "Kt", "fail", "Quu"],
+        ["Vx_next", "Vxx_next", "dV_in", "d", "mu_quu", "mu_vxx", "FtVF"],
+        ["Vx", "Vxx", "dV", "k", "Kt", "fail", "Quu"],
     )
     # --- terminal cost (sparse SX, densified by a loop) and the closed-loop rollout ------------------
     xN = ca.SX.sym("xN", nx)
@@ -423,7 +427,7 @@ DRIVER_SOURCE = r"""
 typedef long long int casadi_int;
 typedef int (*kernel_t)(const double** arg, double** res, casadi_int* iw, double* w, int mem);
 
-int ehc_driver_version(void) { return 1; }
+int ehc_driver_version(void) { return 2; }
 
 int ehc_linearize(kernel_t lin, kernel_t term, int N, int nx, int nu, int nd,
                   const double* X, const double* U, double* F, double* D,
@@ -443,10 +447,47 @@ int ehc_linearize(kernel_t lin, kernel_t term, int N, int nx, int nu, int nd,
 /* Backward sweep, stages N-1 .. 0.  Returns -1 when every factorisation succeeded, the stage of
    the first failed one (the sweep stops there; stages <= it are zeroed, as in the reference), or
    -2 when a kernel reported an error. */
-int ehc_sweep(kernel_t step, int N, int nx, int nu, int nd,
-              const double* D, const double* lfx, const double* lfxx, const double* mu,
-              double* Vx, double* Vxx, double* dV, double* k, double* K, double* Quu,
-              const double** arg, double** res, casadi_int* iw, double* w) {
+/* S = F^T V F (nz x nz, column-major) for the dense F (nx x nz, column-major) at the start of a
+   stage's data and a symmetric V (nx x nx); W = V F.  Axpy form for W (contiguous, vectorised) and
+   the lower triangle of S as dot products with four partial sums, mirrored. */
+#if defined(__GNUC__) && !defined(__clang__)
+__attribute__((optimize("O3")))
+#endif
+static void congruence(int nx, int nz, const double* F, const double* V, double* W, double* S) {
+  for (int c = 0; c < nz; ++c) {
+    double* wc = W + (size_t)c * nx;
+    const double* fc = F + (size_t)c * nx;
+    memset(wc, 0, nx * sizeof(double));
+    for (int q = 0; q < nx; ++q) {
+      const double f = fc[q];
+      if (f == 0.0) continue;
+      const double* vq = V + (size_t)q * nx;
+      for (int r = 0; r < nx; ++r) wc[r] += f * vq[r];
+    }
+  }
+  for (int i = 0; i < nz; ++i) {
+    const double* fi = F + (size_t)i * nx;
+    for (int j = 0; j <= i; ++j) {
+      const double* wj = W + (size_t)j * nx;
+      double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+      int r = 0;
+      for (; r + 3 < nx; r += 4) {
+        s0 += fi[r] * wj[r]; s1 += fi[r + 1] * wj[r + 1];
+        s2 += fi[r + 2] * wj[r + 2]; s3 += fi[r + 3] * wj[r + 3];
+      }
+      for (; r < nx; ++r) s0 += fi[r] * wj[r];
+      S[i + (size_t)j * nz] = S[j + (size_t)i * nz] = (s0 + s1) + (s2 + s3);
+    }
+  }
+}
+
+/* The sweep; with W, S given (the dense kernels), F^T V'xx F of each stage is formed here (from
+   the dense F at the start of its data) and passed to the kernel as its input 6. */
+static int sweep(kernel_t step, int N, int nx, int nu, int nd,
+                 const double* D, const double* lfx, const double* lfxx, const double* mu,
+                 double* Vx, double* Vxx, double* dV, double* k, double* K, double* Quu,
+                 double* W, double* S,
+                 const double** arg, double** res, casadi_int* iw, double* w) {
   const size_t nxx = (size_t)nx * nx, nux = (size_t)nu * nx, nuu = (size_t)nu * nu;
   double dv[2] = {0.0, 0.0}, dvn[2], fail = 0.0;
   memcpy(Vx + (size_t)N * nx, lfx, nx * sizeof(double));
@@ -456,6 +497,10 @@ int ehc_sweep(kernel_t step, int N, int nx, int nu, int nd,
   for (int i = N - 1; i >= 0; --i) {
     arg[0] = Vx + (size_t)(i + 1) * nx; arg[1] = Vxx + (size_t)(i + 1) * nxx; arg[2] = dv;
     arg[3] = D + (size_t)i * nd; arg[4] = mu; arg[5] = mu + 1;
+    if (S) {
+      congruence(nx, nx + nu, D + (size_t)i * nd, Vxx + (size_t)(i + 1) * nxx, W, S);
+      arg[6] = S;
+    }
     res[0] = Vx + (size_t)i * nx; res[1] = Vxx + (size_t)i * nxx; res[2] = dvn;
     res[3] = k + (size_t)i * nu; res[4] = K + (size_t)i * nux; res[5] = &fail; res[6] = Quu + (size_t)i * nuu;
     if (step(arg, res, iw, w, 0)) return -2;
@@ -471,6 +516,21 @@ int ehc_sweep(kernel_t step, int N, int nx, int nu, int nd,
   }
   dV[0] = dv[0]; dV[1] = dv[1];
   return -1;
+}
+
+int ehc_sweep(kernel_t step, int N, int nx, int nu, int nd,
+              const double* D, const double* lfx, const double* lfxx, const double* mu,
+              double* Vx, double* Vxx, double* dV, double* k, double* K, double* Quu,
+              const double** arg, double** res, casadi_int* iw, double* w) {
+  return sweep(step, N, nx, nu, nd, D, lfx, lfxx, mu, Vx, Vxx, dV, k, K, Quu, 0, 0, arg, res, iw, w);
+}
+
+int ehc_sweep_dense(kernel_t step, int N, int nx, int nu, int nd,
+                    const double* D, const double* lfx, const double* lfxx, const double* mu,
+                    double* Vx, double* Vxx, double* dV, double* k, double* K, double* Quu,
+                    double* W, double* S,
+                    const double** arg, double** res, casadi_int* iw, double* w) {
+  return sweep(step, N, nx, nu, nd, D, lfx, lfxx, mu, Vx, Vxx, dV, k, K, Quu, W, S, arg, res, iw, w);
 }
 
 /* Closed-loop rollout from x0: X (N+1, nx) with X[0] = x0, U (N, nu), L (N), lf. */
@@ -592,11 +652,13 @@ class CompiledIteration:
         self._k = {name: _Kernel(self._klib, name) for name in KERNELS}
         dll = ctypes.CDLL(driver)
         self._drv = dll
-        self._c_lin, self._c_sweep, self._c_roll = dll.ehc_linearize, dll.ehc_sweep, dll.ehc_rollout
+        dense = layout.dense_products
+        self._c_lin, self._c_roll = dll.ehc_linearize, dll.ehc_rollout
+        self._c_sweep = dll.ehc_sweep_dense if dense else dll.ehc_sweep
         for fn in (self._c_lin, self._c_sweep, self._c_roll):
             fn.restype = ctypes.c_int
         self._c_lin.argtypes = [_P, _P, _I, _I, _I, _I] + [_P] * 7 + [_P] * 4
-        self._c_sweep.argtypes = [_P, _I, _I, _I, _I] + [_P] * 4 + [_P] * 6 + [_P] * 4
+        self._c_sweep.argtypes = [_P, _I, _I, _I, _I] + [_P] * 4 + [_P] * (8 if dense else 6) + [_P] * 4
         self._c_roll.argtypes = [_P, _P, _I, _I, _I] + [_P] * 6 + [_P] * 4 + [_P] * 4
         ks = self._k.values()
         self._arg = (ctypes.c_void_p * max(8, max(k.sz_arg for k in ks)))()
@@ -626,10 +688,12 @@ class CompiledIteration:
         self._lin_args = (kp["linearize"], kp["terminal"], N, nx, nu, layout.nd,
                           _ptr(self._X), _ptr(self._U), _ptr(self._F), _ptr(self._D),
                           _ptr(self._lf), _ptr(self._lfx), _ptr(self._lfxx), *self._work)
+        # the dense kernels' F^T V'xx F scratch: W = V'xx F (nx x nz) and S (nz x nz)
+        self._W, self._S = np.zeros(nx * (nx + nu)), np.zeros((nx + nu) ** 2)
         self._sweep_args = (kp["sweep_step"], N, nx, nu, layout.nd,
                             _ptr(self._D), _ptr(self._lfx), _ptr(self._lfxx), _ptr(self._mu),
                             _ptr(self._Vx), _ptr(self._Vxx), _ptr(self._dV), _ptr(self._kff), _ptr(self._K),
-                            _ptr(self._Quu), *self._work)
+                            _ptr(self._Quu), *((_ptr(self._W), _ptr(self._S)) if dense else ()), *self._work)
         self._roll_head = (kp["rollout_step"], kp["terminal"], N, nx, nu)
         self._alpha_ptr = _ptr(self._alpha)
 
