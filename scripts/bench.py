@@ -5,7 +5,7 @@ derivative floor; the whole search; DDP's scaling in N for each belief represent
     python scripts/bench.py [--config FILE] [--set KEY=VALUE ...] [--json FILE] [--quick]
                             [--repeats 5] [--nlp-repeats 1] [--search-repeats 3]
                             [--scaling-N 75 150 300 600] [--scaling-beliefs isotropic diagonal full]
-                            [--full-iterations 2] [--full-codegen] [--measure-full-compile]
+                            [--full-iterations 10] [--full-codegen] [--measure-full-compile]
                             [--fresh-cache] [--cache-dir DIR] [--start best|INDEX] [--skip-nlp]
 
 What is measured (all wall times; medians over repeats, the samples are in the JSON):
@@ -28,12 +28,14 @@ What is measured (all wall times; medians over repeats, the samples are in the J
   one rollout) for the breakdown.
 * scaling: DDP from the first saccadic start for N in --scaling-N with tau = horizon / N (the
   config's N * tau, 3 s by default), per belief representation: time per iteration, total,
-  iterations, and the fitted exponent of time per iteration ~ N^p.  The full representation has
-  no SX form, so DDP runs its numpy reference there; its derivatives are evaluated by CasADi's
-  virtual machine (faster than the library compiled at codegen.flags_full = -O0, and no 2.5-3 min
-  compile per N; --full-codegen compiles them instead) and only --full-iterations iterations are
-  run (its total is that truncated run's).  --measure-full-compile compiles the full library once
-  (N = 150) in a fresh cache and reports the time.
+  iterations, and the fitted exponent of time per iteration ~ N^p.  The full representation runs
+  the compiled iteration too (closed-form derivatives of eq. 4, the second-order term inside the
+  sweep), but only --full-iterations iterations (its total is that truncated run's); its time per
+  iteration is reported as a ratio to the diagonal form's at the same N in the same run
+  (`full_over_diagonal`).  --full-codegen also compiles the problem's own derivative library
+  (codegen.compile_full, which only the numpy reference and the floor use).
+  --measure-full-compile builds the full belief's compiled DDP iteration once (N = 150) in a fresh
+  cache and reports the time and the size of the generated C.
 * peak memory (max RSS) of this process and of its children (the search's workers).
 
 --quick (for CI): N = 20 at the config's tau (so the compiled code is shared with the tests),
@@ -70,6 +72,8 @@ TARGETS = {
     "ipopt_over_ddp": (">=", 10.0),
     "fatrop_over_ddp": (">=", 2.0),
     "search_total_s": ("<=", 5.0),
+    "full_per_iteration_s": ("<=", 1.0),        # belief full, N = 150 (from the scaling rows)
+    "full_iteration_compile_s": ("<=", 60.0),   # --measure-full-compile
 }
 
 
@@ -271,8 +275,8 @@ def scaling(args, base_sets, beliefs, Ns, scale_tau, horizon_s, max_iter_full, f
             if scale_tau:
                 sets.append(f"horizon.tau={horizon_s / N!r}")
             full = belief == "full"
-            if full and not full_codegen:
-                sets.append("codegen.enabled=false")
+            if full and full_codegen:
+                sets.append("codegen.compile_full=true")
             cfg = make_cfg(args, sets)
             t0 = time.perf_counter()
             problem, info, ddp_solvers, iters = prepare(cfg, ("ddp",))
@@ -297,6 +301,11 @@ def scaling(args, base_sets, beliefs, Ns, scale_tau, horizon_s, max_iter_full, f
             r = rows[-1]
             print(f"  scaling {belief:9s} N={N:4d} tau={r['tau']:.4g}: {r['backend']:8s} {r['iterations']:4d} it "
                   f"{r['total_s']:8.3f} s, {1e3 * (r['per_iteration_s'] or 0):9.3f} ms/it  ({r['status']})", flush=True)
+    by_key = {(r["belief"], r["N"]): r for r in rows}
+    for r in rows:
+        d = by_key.get(("diagonal", r["N"]))
+        r["over_diagonal"] = (r["per_iteration_s"] / d["per_iteration_s"]
+                              if d and r["per_iteration_s"] and d["per_iteration_s"] else None)
     exps = {}
     for belief in beliefs:
         sel = [r for r in rows if r["belief"] == belief]
@@ -307,14 +316,20 @@ def scaling(args, base_sets, beliefs, Ns, scale_tau, horizon_s, max_iter_full, f
 
 
 def measure_full_compile(args) -> dict:
+    """The full belief's compiled DDP iteration (the config's method and regularization) built once
+    in a fresh cache: generation + compilation time and the generated C's size."""
     with tempfile.TemporaryDirectory(prefix="bench-full-") as tmp:
         cfg = config_mod.load_config(args.config, list(args.set) + ["belief=full", "horizon.N=150",
                                                                      f"codegen.cache_dir={tmp}"])
         t0 = time.perf_counter()
-        _, info = build(cfg, quiet)
-        lib = Path(info.library) if info.library else None
-        return {"flags": info.flags, "build_s": info.build_time_s, "wall_s": time.perf_counter() - t0,
-                "library_bytes": lib.stat().st_size if lib and lib.exists() else None, "compiled": info.compiled}
+        _, _, _, iters = prepare(cfg, (cfg["solver"]["name"] if cfg["solver"]["name"] in ("ddp", "ilqr") else "ddp",))
+        it = next(iter(iters.values()))
+        if it is None:
+            return {"compiled": False, "flags": cfg["codegen"]["flags"], "build_s": None, "wall_s": None, "c_bytes": None}
+        meta = json.loads(Path(it.build_info["library"]).with_suffix(".json").read_text())
+        return {"compiled": True, "flags": it.build_info["flags"], "build_s": it.build_info["kernel_build_time_s"],
+                "wall_s": time.perf_counter() - t0, "c_bytes": meta.get("c_bytes"),
+                "library_bytes": Path(it.build_info["library"]).stat().st_size}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -329,7 +344,7 @@ def main(argv=None) -> int:
     ap.add_argument("--search-repeats", type=int, default=3)
     ap.add_argument("--scaling-N", type=int, nargs="*", default=[75, 150, 300, 600])
     ap.add_argument("--scaling-beliefs", nargs="*", default=["isotropic", "diagonal", "full"])
-    ap.add_argument("--full-iterations", type=int, default=2)
+    ap.add_argument("--full-iterations", type=int, default=10)
     ap.add_argument("--full-codegen", action="store_true")
     ap.add_argument("--measure-full-compile", action="store_true")
     ap.add_argument("--fresh-cache", action="store_true")
@@ -463,7 +478,10 @@ def main(argv=None) -> int:
     values = {"ddp_per_iteration_over_floor": fl["ddp_per_iteration_over_floor"],
               "ipopt_over_ddp": solvers.get("ipopt", {}).get("ratio_to_ddp"),
               "fatrop_over_ddp": solvers.get("fatrop", {}).get("ratio_to_ddp"),
-              "search_total_s": report["search"]["total_s"]}
+              "search_total_s": report["search"]["total_s"],
+              "full_per_iteration_s": next((r["per_iteration_s"] for r in report["scaling"]["rows"]
+                                            if r["belief"] == "full" and r["N"] == 150), None),
+              "full_iteration_compile_s": report.get("full_compile", {}).get("build_s")}
     report["targets"] = {}
     for key, (op, target) in TARGETS.items():
         v = values[key]
@@ -531,18 +549,19 @@ def print_report(r: dict):
     if sc["rows"]:
         print("scaling (DDP; tau = horizon / N):" if sc["tau_scaled"] else "scaling (DDP; tau fixed):")
         print(f"{'belief':>10} {'N':>5} {'backend':>9} {'iters':>6} {'sweeps':>7} {'total [s]':>10} {'ms/iter':>10} "
-              f"{'ms/sweep':>10}")
+              f"{'ms/sweep':>10} {'x diagonal':>10}")
         for row in sc["rows"]:
             print(f"{row['belief']:>10} {row['N']:5d} {row['backend']:>9} {row['iterations']:6d} {row['n_backward']:7d} "
-                  f"{row['total_s']:10.3f} {1e3 * (row['per_iteration_s'] or 0):10.3f} {1e3 * row['per_sweep_s']:10.3f}"
-                  + ("  (truncated)" if row["truncated"] else ""))
+                  f"{row['total_s']:10.3f} {1e3 * (row['per_iteration_s'] or 0):10.3f} {1e3 * row['per_sweep_s']:10.3f} "
+                  f"{f(row.get('over_diagonal'), '{:.1f}'):>10}" + ("  (truncated)" if row["truncated"] else ""))
         for b, e in sc["exponents"].items():
             print(f"  {b}: time per iteration ~ N^{f(e['per_iteration'], '{:.2f}')}, per backward sweep ~ "
                   f"N^{f(e['per_sweep'], '{:.2f}')}, per linearisation ~ N^{f(e['per_linearization'], '{:.2f}')}, "
                   f"total ~ N^{f(e['total'], '{:.2f}')}")
     if "full_compile" in r:
         fc = r["full_compile"]
-        print(f"full belief library: {f(fc['build_s'], '{:.1f}')} s to generate and compile at {fc['flags']}")
+        print(f"full belief compiled DDP iteration: {f(fc['build_s'], '{:.1f}')} s to generate and compile at "
+              f"{fc['flags']} ({f(fc.get('c_bytes') and fc['c_bytes'] / 1e6, '{:.1f}')} MB of C)")
     print("targets:")
     for k, t in r["targets"].items():
         print(f"  {k:30s} {f(t['value'], '{:.3g}'):>10} (target {t['target']}): "

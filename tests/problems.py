@@ -237,3 +237,14 @@ PROBLEMS = {
     "nonconvex": lambda: nonconvex_problem(0.5),
     "saddle": lambda: nonconvex_problem(0.0),
 }
+
+
+def reference_backward(ocp, X, U, mu, method, regularization, **kw):
+    """The numpy reference `backward_pass` about (X, U), with the per-stage Lagrangian Hessian."""
+    from eyehand_casadi.solvers.ddp import LagrangianHessian, backward_pass
+
+    d = ocp.stage_derivatives(X, U)
+    t = ocp.terminal_derivatives(X[-1])
+    H = LagrangianHessian(ocp.functions["lagrangian_hessian"], ocp.nx, ocp.nu)
+    return backward_pass(d, t["lf_x"], t["lf_xx"], mu, method, regularization,
+                         lambda i, lam: H(X[i], U[i], lam), **kw)

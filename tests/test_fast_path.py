@@ -12,18 +12,13 @@ import numpy as np
 import pytest
 
 from eyehand_casadi.ocp import OptimalControlProblem
-from eyehand_casadi.solvers.ddp import (
-    ClosedLoopRollout,
-    DDPOptions,
-    LagrangianHessian,
-    backward_pass,
-    solve_ddp,
-)
+from eyehand_casadi.solvers.ddp import ClosedLoopRollout, DDPOptions, solve_ddp
 from eyehand_casadi.codegen import CodegenOptions
 from eyehand_casadi.solvers.ddp_compiled import build_compiled_iteration
 
 from problems import cartpole, sqrt_problem
 from problems import nonconvex_problem as nonconvex
+from problems import reference_backward as _reference_backward
 
 TOL = 1e-10
 
@@ -55,14 +50,6 @@ def eyehand(default_cfg, cache_dir):
         assert its[method, reg] is not None, "the compiled iteration could not be built"
     starts = build_starts(problem, cfg["search"])
     return problem.ocp, starts[1].U0, its, codegen  # a saccadic start
-
-
-def _reference_backward(ocp, X, U, mu, method, regularization, **kw):
-    d = ocp.stage_derivatives(X, U)
-    t = ocp.terminal_derivatives(X[-1])
-    H = LagrangianHessian(ocp.functions["lagrangian_hessian"], ocp.nx, ocp.nu)
-    return backward_pass(d, t["lf_x"], t["lf_xx"], mu, method, regularization,
-                         lambda i, lam: H(X[i], U[i], lam), **kw)
 
 
 @pytest.mark.parametrize("method", ["ddp", "ilqr"])

@@ -19,8 +19,9 @@ from eyehand_casadi.model.dynamics import process_noise_covariance
 from eyehand_casadi.model.observation import observation_variances
 from eyehand_casadi.ocp import derivative_functions
 from eyehand_casadi.problem import build_problem
+from eyehand_casadi.pipeline import codegen_options, ddp_solver, nlp_options
 from eyehand_casadi.solvers.ddp import ClosedLoopRollout, DDPOptions, solve_ddp
-from eyehand_casadi.solvers.ddp_compiled import compiled_iteration
+from eyehand_casadi.solvers.ddp_compiled import build_compiled_iteration
 
 from problems import reference_backward
 
@@ -134,9 +135,7 @@ def test_closed_form_derivatives_equal_casadi_ad(problem):
 @pytest.mark.parametrize("method,regularization", [("ddp", "quu"), ("ilqr", "quu"), ("ddp", "vxx")])
 def test_compiled_backward_pass_and_rollout_equal_reference(problem, start, cfg, method, regularization):
     ocp = problem.ocp
-    cg = cfg["codegen"]
-    it = compiled_iteration(ocp, method, regularization, compiler=cg["compiler"], flags=cg["flags"],
-                            cache_dir=cg["cache_dir"], log=lambda m: None)
+    it = build_compiled_iteration(ocp, method, regularization, codegen_options(cfg), log=lambda m: None)
     assert it is not None and it.layout.n_xu == (ocp.nx + ocp.nu if method == "ddp" else 0)
     X, _ = ocp.rollout(start)
     close(it.linearize(X, start), X[1:], 1e-13)
@@ -161,10 +160,11 @@ def test_compiled_backward_pass_and_rollout_equal_reference(problem, start, cfg,
     assert a[2] == pytest.approx(b[2], rel=1e-13)
 
 
-def test_compiled_solve_gives_the_reference_iterates(problem, start):
+def test_compiled_solve_gives_the_reference_iterates(problem, start, cfg):
     ocp = problem.ocp
     n = 3
-    runs = {be: solve_ddp(ocp, U0=start, options=DDPOptions(max_iterations=n, backend=be)) for be in ("compiled", "numpy")}
+    runs = {be: solve_ddp(ocp, U0=start, options=DDPOptions(max_iterations=n), backend=be, codegen=codegen_options(cfg))
+            for be in ("compiled", "numpy")}
     fast, ref = runs["compiled"], runs["numpy"]
     assert fast.info["backend"] == "compiled" and ref.info["backend"] == "numpy"
     assert fast.iterations == ref.iterations == n
@@ -179,9 +179,7 @@ def test_compiled_solve_gives_the_reference_iterates(problem, start):
 
 @pytest.fixture(scope="module")
 def solved(problem, start, cfg):
-    from eyehand_casadi.pipeline import ddp_options
-
-    return solve_ddp(problem.ocp, U0=start, options=ddp_options(cfg, 0, lambda *a, **k: None))
+    return ddp_solver(cfg, problem, echo=lambda m: None, warn=lambda m: None).solve(start)
 
 
 def test_covariance_stays_positive_definite_along_a_solve(solved, problem):
@@ -201,11 +199,10 @@ def test_covariance_stays_positive_definite_along_a_solve(solved, problem):
 def test_nlp_polished_from_ddp_agrees_on_the_full_form(solved, problem, cfg):
     """Ipopt on the multiple-shooting NLP (CasADi's own second derivatives of the MX f), warm
     started at the DDP solution: it agrees, and the DDP solution is a KKT point."""
-    from eyehand_casadi.pipeline import nlp_options
     from eyehand_casadi.solvers.compare import compare_solutions
     from eyehand_casadi.solvers.nlp import solve_nlp
 
-    polish = solve_nlp(problem.ocp, solved.X, solved.U, solver="ipopt", costates_init=solved.costates,
+    polish = solve_nlp(problem.ocp, solved.U, solved.X, solver="ipopt", costates_init=solved.costates,
                        options=nlp_options(cfg))
     rep = compare_solutions(problem.ocp, solved, polish, dict(cfg["compare"]))
     assert rep["kkt_at_ddp"]["primal"] <= cfg["compare"]["kkt_primal"]

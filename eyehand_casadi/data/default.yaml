@@ -26,6 +26,9 @@ model:
                              # enough that the eye need not watch them (paper sec. 4.2: sigma_h > 0 -> the eye follows the hands)
   sigma_c: 0.001             # target and obstacles; not given. Tuned (was 0.01) as the paper says (sec. 5): with 0.005-0.01 the gaze stays on a
                              # gate until its hand passes (lead 0.01-0.03 s); with 0.001 a seen obstacle stays known and the gaze leaves ~0.2 s early
+  # Shared offsets (correlated uncertainty; > 0 needs belief: full, a config error otherwise), std per sqrt(second):
+  sigma_gate: 0.0            # each gate's two obstacles drift together (a rigid gate), added to sigma_c's independent drift
+  sigma_scene: 0.0           # target and obstacles drift together relative to the hands (the display's registration)
   # Eq. 6: foveation g = sigma_o (0.5 + d~ / (2 sqrt(d~^2+1))), d~ = (d - eta) / l_d
   sigma_o: 5.0e-4            # peripheral observation noise density (variance x s); not given. Tuned (was 0.004) with the gate width: a ~1 s
                              # fixation between two obstacles 0.04 apart (g ~ 0.03 sigma_o for each) brings them to std ~0.004, while
@@ -75,6 +78,10 @@ prior:                       # initial belief variances (per coordinate)
   hand_variance: 1.0e-5      # hands known well (proprioception): std 0.003; proprioception brings it to its steady state ~3e-6 in ~1 s
   target_variance: 1.0e-3    # std 0.03: peripheral vision
   obstacle_variance: 1.0e-3  # std 0.03
+  gate_offset_variance: 0.0  # variance of an offset shared by each gate's two obstacles (a rigid gate: seeing one obstacle tells
+                             # where its partner is); > 0 needs belief: full. configs/scenes/rigid_gates.yaml
+  scene_offset_variance: 0.0 # variance of an offset shared by target and obstacles relative to the hands (uncertain registration
+                             # of the display); > 0 needs belief: full. configs/scenes/scene_offset.yaml
 
 solver:
   name: ddp                  # ddp | ilqr | ipopt | fatrop
