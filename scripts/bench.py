@@ -485,6 +485,8 @@ def main(argv=None) -> int:
     report["targets"] = {}
     for key, (op, target) in TARGETS.items():
         v = values[key]
+        if v is None and key.startswith("full_"):
+            continue  # the full belief was not in this run's scaling / --measure-full-compile
         met = None if v is None else (v <= target if op == "<=" else v >= target)
         report["targets"][key] = {"value": v, "target": f"{op} {target:g}", "met": met}
     report["peak_memory"] = peak_memory_mb()
