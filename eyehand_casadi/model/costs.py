@@ -4,6 +4,8 @@ Scaling in tau (so that N = 150 and N = 300 give nearly the same plan, docs/mode
 - action cost a^T M a / tau per step: the displacement a is velocity times tau, so the sum is
   the integral of velocity^T M velocity dt;
 - obstacle cost tau * w_obs * E[delta] per step: the integral of the expected density over time;
+- gate cost w_gate P(the hand crosses its gate's line outside the obstacles), once per
+  crossing (a probability, so it does not scale with tau);
 - terminal cost w_T sum_i E|s_hi - s_T|^2, once.
 """
 from __future__ import annotations
@@ -62,9 +64,72 @@ def obstacle_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
     return p.tau * p.obstacle_weight * total
 
 
+def normal_cdf(x):
+    """Phi(x) = P(Z <= x) for a standard normal Z.  CasADi has erf but no erfc, so a far lower
+    tail is 0 to within 1e-16 (absolute), which is all a cost term needs; its derivative, the
+    Gaussian density, is exact."""
+    return 0.5 * (1 + ca.erf(x / math.sqrt(2.0)))
+
+
+def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
+    """w_gate * E[hand crosses its gate's line in this step outside the gate] (a model extension).
+
+    The instruction of the experiment (section 5: "passing in between a pair of obstacles") as a
+    belief cost.  For the gate with obstacle means b1, b2, let e = (b2 - b1) / |b2 - b1| run along
+    the gate and n be the normal towards the target.  Along a hand's step, split into
+    `obstacle_substeps` pieces from h0 to h1:
+
+        crossing mass  c = Phi(n.(h1 - c) / s_n) - Phi(n.(h0 - c) / s_n),  c = (b1 + b2) / 2,
+        outside        P_out = Phi(-e.(h - b1) / s_1) + Phi(-e.(b2 - h) / s_2),  h = (h0 + h1) / 2,
+        cost           w_gate * sum over pieces of c * P_out,
+
+    with s_j^2 = e^T Cov(s_h - s_bj) e + obstacle_variance (the hand-obstacle uncertainty along the
+    gate, from the belief, plus the obstacle's size as a variance, which keeps the cost smooth when
+    both are certain) and s_n^2 the same across the gate (against the nearer obstacle's covariance,
+    averaged).  The crossing masses of a path telescope: they sum to P(the hand ends beyond the
+    line) - P(it starts beyond), i.e. 1 for a hand that moves from below the gate to above it, so
+    the total is w_gate times the probability, under the belief, that the crossing happens outside
+    the two obstacles: 0 for a hand passing between two well-seen obstacles, about 0.5 for one
+    aimed between two unseen obstacles of the default prior, 1 for a hand going around.  The
+    two tails are disjoint events while the obstacles are apart, so P_out is their sum.  The cost
+    is an event cost, not a rate: it does not scale with tau.
+    """
+    m = max(1, int(p.obstacle_substeps))
+    total = 0
+    for hand_elem, hand_idx, a_idx, (ea, eb) in zip(
+        layout.ELEMENT_OF_HAND, (layout.HAND1, layout.HAND2), (0, 2), ((3, 4), (5, 6))
+    ):
+        ia, ib = layout.OBSTACLES[ea - 3], layout.OBSTACLES[eb - 3]
+        b1, b2 = s[ia:ia + 2], s[ib:ib + 2]
+        gap = b2 - b1
+        e = gap / ca.sqrt(ca.dot(gap, gap))
+        n = ca.vertcat(-e[1], e[0])
+        centre = 0.5 * (b1 + b2)
+        target = s[layout.TARGET:layout.TARGET + 2]
+        n = n * ca.sign(ca.dot(n, target - centre))  # towards the target (constant along a plan)
+        S1 = rep.pair_covariance(P, hand_elem, ea)
+        S2 = rep.pair_covariance(P, hand_elem, eb)
+        s1 = ca.sqrt(ca.mtimes([e.T, S1, e]) + p.obstacle_variance)
+        s2 = ca.sqrt(ca.mtimes([e.T, S2, e]) + p.obstacle_variance)
+        sn = ca.sqrt(0.5 * (ca.mtimes([n.T, S1, n]) + ca.mtimes([n.T, S2, n])) + p.obstacle_variance)
+        h0 = s[hand_idx:hand_idx + 2]
+        step = a[a_idx:a_idx + 2]
+        for j in range(m):
+            start, end = h0 + (j / m) * step, h0 + ((j + 1) / m) * step
+            mass = normal_cdf(ca.dot(n, end - centre) / sn) - normal_cdf(ca.dot(n, start - centre) / sn)
+            mid = 0.5 * (start + end)
+            outside = normal_cdf(-ca.dot(e, mid - b1) / s1) + normal_cdf(-ca.dot(e, b2 - mid) / s2)
+            total = total + mass * outside
+    return p.gate_weight * total
+
+
 def running_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
-    """Eq. 9 (as a cost to minimise) in expectation under the belief (eq. 1)."""
-    return action_cost(a, p) + obstacle_cost(s, P, a, rep, p)
+    """Eq. 9 (as a cost to minimise) in expectation under the belief (eq. 1), plus the gate cost
+    (`gate_cost`, 0 when gate_weight is 0)."""
+    cost = action_cost(a, p) + obstacle_cost(s, P, a, rep, p)
+    if p.gate_weight > 0:
+        cost = cost + gate_cost(s, P, a, rep, p)
+    return cost
 
 
 def terminal_cost(s, P, rep: BeliefRepresentation, p: ModelParameters):

@@ -31,16 +31,20 @@ def latency_step(k, a_e, p: ModelParameters):
     """The time since the last saccade after one step.
 
     "paper" (eq. 5): k' = tau + k / (1 + alpha_k |a_e|), |a_e| smoothed (see gaze_speed_measure).
-    "gaussian": k' = tau + k exp(-|a_e|^2 / (v_k tau)^2), v_k = latency_speed.  The same two
-    regimes (k integrates linearly while the eye is still, drops to ~tau during a saccade), but
-    smooth without an eps and with a bounded curvature in the eye's step, ~2 k / (v_k tau)^2
-    instead of alpha_k k / eps ~ 1e8, which is what makes eq. 5 concave in the eye's step size
-    and keeps second-order solvers heavily regularised (docs/model.md).  The threshold is a speed, so
-    the reset does not depend on tau.
+    Its reset is per step, so the same eye speed resets k differently at another tau.
+    "gaussian": the continuous-time reading dk/dt = 1 - r(v) k, with a decay rate that grows with
+    the square of the eye speed v = |a_e| / tau, r(v) = latency_rate (v / latency_speed)^2, stepped
+    as k' = tau + k exp(-r(v) tau) = tau + k exp(-latency_rate |a_e|^2 / (latency_speed^2 tau)).
+    k integrates linearly while the eye is still and drops to ~0 during a saccade, as eq. 5 says,
+    but smoothly without an eps and with a bounded curvature in the eye's step (eq. 5's
+    alpha_k k / eps ~ 1e8 is what keeps second-order solvers heavily regularised, docs/model.md).
+    Because r is a rate, a movement of a given speed and duration decays k by the same factor
+    exp(-r T) whatever tau is, so plans converge as tau -> 0; with latency_rate = 1 / tau it is
+    the per-step factor exp(-(v / latency_speed)^2) of earlier versions.
     """
     if p.latency_model == "gaussian":
-        r2 = ca.dot(a_e, a_e) / (p.latency_speed * p.tau) ** 2
-        return p.tau + k * ca.exp(-r2)
+        exponent = p.latency_rate * ca.dot(a_e, a_e) / (p.latency_speed**2 * p.tau)
+        return p.tau + k * ca.exp(-exponent)
     return p.tau + k / (1 + p.alpha_k * gaze_speed_measure(a_e, p))
 
 

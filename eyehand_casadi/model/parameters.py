@@ -31,7 +31,8 @@ class ModelParameters:
     tau: float
     # Eq. 5: latency k' = tau + k / (1 + alpha_k |a_e|) ("paper"), or the smooth "gaussian" reset.
     latency_model: str
-    latency_speed: float  # gaussian: eye speed (scene widths/s) at which k is reset
+    latency_speed: float  # gaussian: eye speed (scene widths/s) at which k decays at latency_rate
+    latency_rate: float  # gaussian: decay rate of k (1/s) while the eye moves at latency_speed
     alpha_k: float
     norm_eps: float  # smooth |a_e| = sqrt(a.a + eps^2)
     latency_norm: str  # "paper": sqrt(a.a+eps^2); "shifted": that minus eps (0 at rest)
@@ -60,6 +61,7 @@ class ModelParameters:
     obstacle_weight: float
     obstacle_variance: float  # fixed obstacle-size variance added to the density
     obstacle_substeps: int
+    gate_weight: float  # expected cost of crossing a gate's line outside its obstacles
     target_weight: float
 
     def action_weights(self) -> np.ndarray:
