@@ -21,6 +21,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
 import yaml
 
 from .codegen import CodegenOptions
@@ -118,6 +119,7 @@ SCHEMA: dict[str, Any] = {
     "model": {
         "latency_model": Field("str", choices=LATENCY_MODELS),
         "latency_speed": between(1e-6, 1e3, "an eye speed in scene widths per second"),
+        "latency_rate": between(1e-6, 1e6, "a decay rate in 1/s"),
         "alpha_k": between(0.0, 1e9, "a rate"),
         "norm_eps": LENGTH,
         "latency_norm": Field("str", choices=LATENCY_NORMS),
@@ -141,6 +143,7 @@ SCHEMA: dict[str, Any] = {
         "obstacle_weight": WEIGHT,
         "obstacle_variance": POSVAR,
         "obstacle_substeps": Field("int", lambda n: 1 <= n <= 16, "an integer from 1 to 16"),
+        "gate_weight": WEIGHT,
         "target_weight": WEIGHT,
     },
     "scene": {
@@ -194,6 +197,13 @@ SCHEMA: dict[str, Any] = {
         "target_delays_s": Field("list_float", lambda xs: 0 < len(xs) <= 100 and all(abs(x) <= 60 for x in xs),
                                  "a non-empty list of at most 100 times in seconds, each within +-60"),
         "min_dwell_s": between(0.0, 60.0, "a time in seconds"),
+        "saccade_s": between(0.0, 1.0, "a time in seconds"),
+        "routes": Field("routes"),
+        "refine_plans": Field("int", lambda n: 0 <= n <= 16, "an integer from 0 to 16"),
+        "refine_steps_s": Field("list_float", lambda xs: len(xs) <= 20 and all(0 < x <= 10 for x in xs),
+                                "a list of at most 20 times in seconds, each in (0, 10]"),
+        "refine_max_solves": Field("int", lambda n: 0 <= n <= 10000, "an integer from 0 to 10000"),
+        "init": Field("null_str"),
         "workers": Field("int", lambda n: 0 <= n <= 1024, "an integer from 0 to 1024 (0: all cores)"),
     },
     "codegen": {
@@ -283,6 +293,14 @@ def _check_field(key: str, value, spec: Field):
                     dym = f" (did you mean {hint[0]!r}?)" if hint else ""
                     raise ConfigError(f"{key}: unknown element {show(tok)} in order {show(o)}; "
                                       f"expected one of {', '.join(ORDER_TOKENS)}{dym}")
+    elif kind == "routes":
+        from .guesses import HAND_ROUTES
+
+        ok = isinstance(value, list) and value and all(
+            isinstance(r, list) and len(r) == 2 and all(x in HAND_ROUTES for x in r) for r in value)
+        if not ok:
+            raise ConfigError(f"{key}: expected a non-empty list of [left hand, right hand] routes, each one of "
+                              f"{', '.join(HAND_ROUTES)}, got {show(value)}")
     elif kind == "point":
         value = _point(key, value)
     elif kind == "gate":
@@ -515,6 +533,8 @@ def apply_overrides(cfg: dict, overrides: list[str] | tuple[str, ...] | dict = (
         _apply_override(raw, key, value)
     cfg = _validate(raw, SCHEMA)
     _check_scene(cfg)
+    if cfg["search"]["init"] is not None:
+        load_init_controls(cfg)
     return cfg
 
 
@@ -534,6 +554,30 @@ def changed_keys(cfg: dict, numbers_only: bool = True) -> list[str]:
 
     walk(cfg, default, "")
     return out
+
+
+def load_init_controls(cfg: dict) -> np.ndarray:
+    """The controls (N, 6) of `search.init`: a solution.npz of eyehand-solve or any .npz with an
+    array `controls` of shape (N, 6), finite; anything else is a ConfigError."""
+    path = cfg["search"]["init"]
+    want = (cfg["horizon"]["N"], 6)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if "controls" not in data.files:
+                raise ConfigError(f"search.init: {path} has no array 'controls' (expected a solution.npz or an .npz "
+                                  f"with controls of shape {want})")
+            U = data["controls"]
+    except ConfigError:
+        raise
+    except (OSError, ValueError, EOFError) as e:
+        raise ConfigError(f"search.init: cannot read {path} as an .npz file ({str(e).splitlines()[0] if str(e) else type(e).__name__})")
+    if U.shape != want or not np.issubdtype(U.dtype, np.number):
+        raise ConfigError(f"search.init: {path} has controls of shape {U.shape} ({U.dtype}), this config needs {want} numbers "
+                          "(the same horizon.N)")
+    U = U.astype(float)
+    if not np.all(np.isfinite(U)):
+        raise ConfigError(f"search.init: {path} has non-finite controls")
+    return U
 
 
 def model_parameters(cfg: dict) -> ModelParameters:

@@ -23,7 +23,7 @@ from .io import write_json_atomic, write_npz_atomic, write_yaml_atomic
 from .model import layout
 from .ocp import COMPILED_FUNCTIONS
 from .problem import EyeHandProblem, build_problem
-from .search import Start, build_starts, run_search, starts_summary
+from .search import SearchResult, Start, given_start, run_search, starts_summary
 from .solvers.callbacks import IterationTable, replay
 from .solvers.common import METHODS, NLP_SOLVERS, DDPOptions
 from .solvers.compare import compare_solutions, format_comparison
@@ -251,11 +251,13 @@ def local_solver(cfg: dict, problem: EyeHandProblem, name: str | None = None, ve
 
 
 class Plan(NamedTuple):
-    """What `solve_plan` found: the result, the extra summary fields, and the start it used."""
+    """What `solve_plan` found: the result, the extra summary fields, the start it used, and the
+    whole search (None without one)."""
 
     result: SolverResult
     extra: dict
     start: Start
+    search: SearchResult | None = None
 
 
 def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log, warn=warn) -> Plan:
@@ -269,29 +271,29 @@ def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log, warn=warn) -> Plan:
     verbose = cfg["solver"]["verbose"]
     sc = cfg["search"]
     extra = {}
+    search = None
+    init_U0 = config_mod.load_init_controls(cfg) if sc["init"] else None
     if name in NLP_SOLVERS and cfg["nlp"]["warm_start"]:
         ws = load_warm_start(cfg["nlp"]["warm_start"], problem)
         echo(f"{name}: warm start from {cfg['nlp']['warm_start']}" + (" with its costates as multipliers" if ws["costates"] is not None else ""))
         result = nlp_solver(cfg, problem, name, ws["costates"] is not None).solve(ws["U"], ws["X"], ws["costates"])
         extra["warm_start"] = cfg["nlp"]["warm_start"]
-        start = Start("warm_start", (), ws["U"])
+        start = given_start("warm_start", ws["U"])
     elif sc["enabled"]:
-        starts = build_starts(problem, sc)
-        echo(f"search: {len(starts)} starts ({'plain + ' if sc['include_plain'] else ''}gaze orders x lead times x "
-             f"target delays), solver {name}")
-        t0 = time.perf_counter()
-        best, results = run_search(starts, local_solver(cfg, problem, name, 0, echo, warn), sc["workers"], echo)
-        wall = time.perf_counter() - t0
-        result, start = results[best], starts[best]
-        extra["starts"] = starts_summary(starts, results)
-        extra["best_start"] = {"index": best, "name": start.name}
-        extra["search_time_s"] = wall
-        echo(f"search: best start {best + 1} ({start.name}), cost {result.cost:.6g}; {wall:.1f} s in all")
+        echo(f"search: schedules, hand routes, then the timing of the best {sc['refine_plans']} plans; solver {name}")
+        search = run_search(problem, sc, local_solver(cfg, problem, name, 0, echo, warn), sc["workers"], echo, init_U0)
+        result, start = search.result, search.start
+        extra["starts"] = starts_summary(search.starts, search.results)
+        extra["best_start"] = {"index": search.best, "name": start.name, "stage": start.stage}
+        extra["search_time_s"] = search.wall_time_s
+        echo(f"search: {len(search.starts)} plans, best {search.best + 1} ({start.name}), cost {result.cost:.6g}; "
+             f"{search.wall_time_s:.1f} s in all")
         if verbose >= 1 and name in METHODS:
-            echo("iterations of the best start:")
+            echo("iterations of the best plan:")
             print_iteration_table(result, echo)
     else:
-        start = Start("plain", (), plain_guess(problem.scene, problem.N, problem.params.tau))
+        start = given_start("init", init_U0) if init_U0 is not None else \
+            given_start("plain", plain_guess(problem.scene, problem.N, problem.params.tau))
         result = local_solver(cfg, problem, name, verbose, echo, warn)(start.U0)
     if verbose >= 1:
         print_timings(result, echo)
@@ -301,7 +303,7 @@ def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log, warn=warn) -> Plan:
     else:
         extra["primal_infeasibility"] = result.info.get("primal_infeasibility")
         extra["dual_infeasibility"] = result.info.get("dual_infeasibility")
-    return Plan(result, extra, start)
+    return Plan(result, extra, start, search)
 
 
 def write_figures(out_dir: Path, cfg: dict, arrays: dict, metrics: dict, result: SolverResult, echo=log) -> list[str]:
@@ -332,6 +334,39 @@ def with_output_dir(cfg: dict, config_path: str | None, suffix: str = "") -> dic
     return out
 
 
+NEAR_OPTIMAL = 0.01  # plans within this fraction of the best cost are reported as near-optimal
+
+
+def near_optimal(problem: EyeHandProblem, search: SearchResult, within: float = NEAR_OPTIMAL) -> dict:
+    """The converged plans of a search within `within` of the best cost, distinct by their
+    fixation order and leads (to 1 ms), each with its start, cost, order and leads; and the
+    range of each gate's lead over them (the model's timing prediction is this band)."""
+    from .analysis.metrics import analyse
+
+    best = search.result.cost
+    plans, seen = [], set()
+    for i in sorted(range(len(search.results)), key=lambda i: search.results[i].cost):
+        res = search.results[i]
+        if not res.converged or res.cost > best + within * abs(best):
+            continue
+        m = analyse(solution_arrays(problem, res))
+        leads = {g: v["lead_s"] for g, v in m["gaze_lead_s"].items()}
+        key = (tuple(m["fixation_order"]), tuple(None if v is None else round(v, 3) for v in leads.values()))
+        if key in seen:
+            continue
+        seen.add(key)
+        plans.append({"start": search.starts[i].name, "stage": search.starts[i].stage, "cost": res.cost,
+                      "excess": (res.cost - best) / abs(best), "fixation_order": m["fixation_order"],
+                      "gaze_lead_s": leads, "gates_passed": m["gates_passed"]})
+    lead_range = {}
+    for g in ("left", "right"):
+        vals = [p["gaze_lead_s"][g] for p in plans if p["gaze_lead_s"][g] is not None]
+        lead_range[g] = [min(vals), max(vals)] if vals else None
+    orders = sorted({tuple(p["fixation_order"]) for p in plans})
+    return {"within": within, "plans": plans, "lead_range_s": lead_range,
+            "fixation_orders": [list(o) for o in orders]}
+
+
 def summarise(cfg: dict, problem: EyeHandProblem, plan: Plan, info: BuildInfo, arrays: dict) -> tuple[dict, dict]:
     """summary.json's content (without the figures) and the metrics of the solution."""
     from .analysis.metrics import analyse
@@ -343,6 +378,8 @@ def summarise(cfg: dict, problem: EyeHandProblem, plan: Plan, info: BuildInfo, a
                 "min_obstacle_distance", "max_hand_step", "saccades", "pursuit_fraction",
                 "hand_speed_between_obstacles"):
         summary[key] = metrics.get(key)
+    if plan.search is not None:
+        summary["near_optimal"] = near_optimal(problem, plan.search)
     return summary, metrics
 
 
@@ -368,6 +405,10 @@ def run_solve(cfg: dict, config_path: str | None, echo=log, write_dir: Path | No
     write_run(write_dir, cfg, arrays, summary)
     echo(f"status {result.status}, cost {result.cost:.6g}, {result.iterations} iterations, "
          f"{result.wall_time_s:.2f} s; fixation order: {' -> '.join(summary['fixation_order'] or [])}")
+    if "near_optimal" in summary:
+        near = summary["near_optimal"]
+        echo(f"near-optimal (within {100 * near['within']:.0f}%): {len(near['plans'])} plans; leads "
+             + ", ".join(f"{g} {b[0]:.2f}-{b[1]:.2f} s" for g, b in near["lead_range_s"].items() if b))
     return RunOutput(problem, result, summary, out_dir, arrays)
 
 

@@ -1,10 +1,20 @@
-"""The outer search over gaze schedules that finds the saccadic plan.
+"""The outer search that finds the task's optimum among the local minima of the belief problem.
 
-From a still gaze every local solver converges to a plan in which the eye never moves, and a
-saccade's timing is inherited from the initial guess (docs/model.md).  So the search builds initial
-guesses whose gaze jumps between scene elements in plausible orders and at a range of times,
-solves each with a local solver, and keeps the cheapest.  The starts are independent and run on
-all cores.
+Local solvers keep the qualitative shape of their initial guess (docs/model.md): from a still gaze the
+eye never moves, a saccade stays near the time the guess put it, a hand that starts around a gate
+stays around it.  So the search works in three stages, each solving many starts with a local
+solver on all cores, and keeps the cheapest converged plan:
+
+1. schedules: the plain still-gaze start, and one start per gaze order x lead time x target
+   delay, hands through their gates (plus `search.init`, a start read from a file);
+2. routes: the best schedule with the other hand routes of `search.routes` (straight to the
+   target, around a gate on either side), so that a plan whose hands go around competes;
+3. timing: the jump times of the best `search.refine_plans` plans are decision variables of a
+   pattern search (each evaluation a local solve warm-started from the plan's hands, with the
+   gaze moved to the new times) at the steps `search.refine_steps_s`, so that the reported
+   timing is the best one found, not the one a guess put there.
+
+Every plan evaluated is kept, so that what lies within 1% of the best can be reported.
 """
 from __future__ import annotations
 
@@ -14,27 +24,63 @@ import os
 import pickle
 import queue
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 
-from .guesses import ORDER_TOKENS, gate_midpoints, hand_paths, plain_guess, scheduled_guess
+from .guesses import ORDER_TOKENS, gate_midpoints, hand_paths, initial_guess
+from .model import layout
 from .problem import EyeHandProblem
 from .solvers.result import SolverResult
 
-__all__ = ["ORDER_TOKENS", "Start", "build_starts", "run_search", "starts_summary"]
+__all__ = ["ORDER_TOKENS", "Start", "SearchResult", "build_starts", "route_starts", "run_search",
+           "starts_summary", "given_start", "random_starts", "StartRunner", "Search"]
+
+THROUGH = ("through", "through")
 
 
 @dataclass(frozen=True)
 class Start:
+    """An initial guess: its gaze schedule ((jump time s, element label), ...), hand routes
+    (left hand, right hand), the stage that made it, and its controls U0 (N, 6)."""
+
     name: str
-    schedule: tuple[tuple[float, str], ...]  # (jump time s, element label)
-    U0: np.ndarray
+    schedule: tuple[tuple[float, str], ...]
+    routes: tuple[str, str]
+    stage: str  # plain | schedule | init | route | timing | warm_start
+    U0: np.ndarray = field(repr=False)
+
+    @property
+    def key(self) -> tuple:
+        return (self.schedule, self.routes, self.stage == "init")
+
+
+@dataclass
+class SearchResult:
+    """Every start solved (in the order solved), its result, and the index of the best."""
+
+    starts: list[Start]
+    results: list[SolverResult]
+    best: int
+    wall_time_s: float
+
+    @property
+    def result(self) -> SolverResult:
+        return self.results[self.best]
+
+    @property
+    def start(self) -> Start:
+        return self.starts[self.best]
+
+
+def given_start(name: str, U0: np.ndarray) -> Start:
+    """A start that is not built from a schedule: a warm start, search.init, the plain guess."""
+    return Start(name, (), THROUGH, name, np.asarray(U0, dtype=float))
 
 
 def gate_crossing_times(problem: EyeHandProblem) -> dict[str, float]:
-    """When each hand reaches its gate's level on the straight-line guess (seconds)."""
+    """When each hand reaches its gate's level on the through-the-gates guess (seconds)."""
     tau = problem.params.tau
     h1, h2 = hand_paths(problem.scene, problem.N)
     mid = gate_midpoints(problem.scene)
@@ -50,42 +96,86 @@ def _resolve(token: str, crossing: dict[str, float]) -> str:
     return {"first_gate": f"{first}_gate", "second_gate": f"{second}_gate"}.get(token, token)
 
 
-def build_starts(problem: EyeHandProblem, search_cfg: dict) -> list[Start]:
-    """The plain start (still gaze) and one start per order x lead time x target delay.
+def schedule_points(problem: EyeHandProblem) -> dict[str, np.ndarray]:
+    """The point each schedule label sends the gaze to: gate midpoints and the target."""
+    points = {f"{g}_gate": p for g, p in gate_midpoints(problem.scene).items()}
+    points["target"] = np.asarray(problem.scene.target, dtype=float)
+    return points
+
+
+def schedule_name(schedule, routes=THROUGH) -> str:
+    name = "-".join(f"{lab}@{t:.2f}" for t, lab in schedule) or "still"
+    return name if routes == THROUGH else f"{name} hands {routes[0]}/{routes[1]}"
+
+
+def make_start(problem: EyeHandProblem, schedule, routes, stage: str, search_cfg: dict,
+               hands_U: np.ndarray | None = None) -> Start:
+    """A start from a schedule and routes; hands_U (N, 4) replaces the routes' hand controls
+    (a warm start from a solved plan's hands)."""
+    sc, N, tau = problem.scene, problem.N, problem.params.tau
+    points = schedule_points(problem)
+    U0 = initial_guess(sc, N, tau, [(t, points[lab]) for t, lab in schedule], routes,
+                       search_cfg["saccade_s"])
+    if hands_U is not None:
+        U0[:, :4] = hands_U
+    name = "plain" if stage == "plain" else schedule_name(schedule, routes)
+    return Start(name, tuple(schedule), tuple(routes), stage, U0)
+
+
+def _clip_schedule(times, labels, search_cfg, horizon, tau):
+    out, t_prev = [], -np.inf
+    for t, lab in zip(times, labels):
+        t = float(np.clip(max(t, t_prev + search_cfg["min_dwell_s"]), tau, horizon - 2 * tau))
+        out.append((round(t, 6), lab))
+        t_prev = t
+    return tuple(out)
+
+
+def build_starts(problem: EyeHandProblem, search_cfg: dict, init_U0: np.ndarray | None = None) -> list[Start]:
+    """Stage 1: the plain start (still gaze), one start per order x lead time x target delay
+    (hands through their gates), and the start read from `search.init` if given.
 
     A gate is entered `lead` seconds before its hand reaches it on the guess (never earlier than
     `min_dwell` after the previous jump); the target `target_delay` after the hand of the last gate
-    visited passed it.  Hands follow straight lines through their gates in every start.
+    visited passed it.
     """
-    sc, N, tau = problem.scene, problem.N, problem.params.tau
+    N, tau = problem.N, problem.params.tau
     crossing = gate_crossing_times(problem)
-    points = {f"{g}_gate": p for g, p in gate_midpoints(sc).items()}
-    points["target"] = np.asarray(sc.target, dtype=float)
-    horizon = N * tau
     starts = []
     if search_cfg["include_plain"]:
-        starts.append(Start("plain", (), plain_guess(sc, N, tau)))
+        starts.append(make_start(problem, (), THROUGH, "plain", search_cfg))
+    if init_U0 is not None:
+        starts.append(given_start("init", init_U0))
     for order, lead, delay in itertools.product(search_cfg["orders"], search_cfg["lead_times_s"],
                                                 search_cfg["target_delays_s"]):
         labels = [_resolve(tok, crossing) for tok in order]
-        schedule, t_prev, last_gate_time = [], -np.inf, 0.0
+        times, last_gate_time = [], 0.0
         for label in labels:
             if label == "target":
-                t = last_gate_time + delay
+                times.append(last_gate_time + delay)
             else:
-                t = crossing[label.split("_")[0]] - lead
                 last_gate_time = crossing[label.split("_")[0]]
-            t = float(np.clip(max(t, t_prev + search_cfg["min_dwell_s"]), tau, horizon - 2 * tau))
-            schedule.append((round(t, 6), label))
-            t_prev = t
-        name = "-".join(f"{lab}@{t:.2f}" for t, lab in schedule)
-        U0 = scheduled_guess(sc, N, tau, [(t, points[lab]) for t, lab in schedule])
-        starts.append(Start(name, tuple(schedule), U0))
-    # identical schedules (e.g. clipped to the same times) are solved once
-    unique = {}
+                times.append(last_gate_time - lead)
+        schedule = _clip_schedule(times, labels, search_cfg, N * tau, tau)
+        starts.append(make_start(problem, schedule, THROUGH, "schedule", search_cfg))
+    return unique_starts(starts)
+
+
+def route_starts(problem: EyeHandProblem, schedule, search_cfg: dict) -> list[Start]:
+    """Stage 2: the schedule with every hand-route pair of `search.routes` but through/through."""
+    return [make_start(problem, schedule, tuple(r), "route", search_cfg)
+            for r in search_cfg["routes"] if tuple(r) != THROUGH]
+
+
+def unique_starts(starts: list[Start], seen: set | None = None) -> list[Start]:
+    """Starts with a schedule and routes not seen before (each is solved once)."""
+    seen = set() if seen is None else seen
+    out = []
     for s in starts:
-        unique.setdefault(s.schedule, s)
-    return list(unique.values())
+        if s.key not in seen:
+            seen.add(s.key)
+            out.append(s)
+    return out
 
 
 def _timed_solve(solve: Callable[[np.ndarray], SolverResult], U0: np.ndarray) -> SolverResult:
@@ -112,73 +202,211 @@ def _worker(solve, jobs, results):
             results.put((i, None, e))
 
 
-def _solve_forked(solve, jobs: list, workers: int, on_result: Callable[[int, SolverResult], None]) -> None:
-    """Solve `jobs` on `workers` forked processes; on_result(i, result) in the order of i."""
-    ctx = mp.get_context("fork")
-    job_queue, result_queue = ctx.Queue(), ctx.Queue()
-    procs = [ctx.Process(target=_worker, args=(solve, job_queue, result_queue), daemon=True) for _ in range(workers)]
-    for p in procs:
-        p.start()
-    for job in jobs:
-        job_queue.put(job)
-    for _ in procs:
-        job_queue.put(None)
-    done: dict[int, SolverResult] = {}
-    next_report = 0
-    try:
-        while len(done) < len(jobs):
+class StartRunner:
+    """Solves lists of starts with one local solver (e.g. a solver object's bound `solve`) on
+    `workers` forked processes (0 = all cores; 1 = in this process), started at the first list
+    and kept for the whole search, so that the search's many small stages do not fork again."""
+
+    def __init__(self, solve: Callable[[np.ndarray], SolverResult], workers: int = 0):
+        self.solve = solve
+        self.workers = workers or os.cpu_count() or 1
+        if "fork" not in mp.get_all_start_methods():
+            self.workers = 1
+        self._procs: list = []
+
+    def _start(self):
+        ctx = mp.get_context("fork")
+        self._jobs, self._results = ctx.Queue(), ctx.Queue()
+        self._procs = [ctx.Process(target=_worker, args=(self.solve, self._jobs, self._results), daemon=True)
+                       for _ in range(self.workers)]
+        for p in self._procs:
+            p.start()
+
+    def solve_all(self, starts: list[Start]) -> list[SolverResult]:
+        if self.workers <= 1 or len(starts) <= 1:
+            return [_timed_solve(self.solve, s.U0) for s in starts]
+        if not self._procs:
+            self._start()
+        for i, s in enumerate(starts):
+            self._jobs.put((i, s.U0))
+        done: dict[int, SolverResult] = {}
+        while len(done) < len(starts):
             try:
-                i, res, err = result_queue.get(timeout=1.0)
+                i, res, err = self._results.get(timeout=1.0)
             except queue.Empty:
-                dead = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
+                dead = [p.exitcode for p in self._procs if p.exitcode not in (None, 0)]
                 if dead:
+                    self.close()
                     raise RuntimeError(f"a search worker died (exit code {dead[0]})")
                 continue
             if err is not None:
+                self.close()
                 raise err
             done[i] = res
-            while next_report in done:
-                on_result(next_report, done[next_report])
-                next_report += 1
-    finally:
-        for p in procs:
-            if p.is_alive() and len(done) < len(jobs):
+        return [done[i] for i in range(len(starts))]
+
+    def close(self):
+        for p in self._procs:
+            if p.is_alive():
+                self._jobs.put(None)
+        for p in self._procs:
+            p.join(timeout=5)
+            if p.is_alive():
                 p.terminate()
-            p.join()
+                p.join()
+        self._procs = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
-def run_search(starts: list[Start], solve: Callable[[np.ndarray], SolverResult], workers: int = 0,
-               echo=print) -> tuple[int, list[SolverResult]]:
-    """Solve every start (in parallel on `workers` processes, 0 = all cores) with `solve`, e.g. a
-    solver object's bound `solve` method; index of the best: the cheapest converged start, or the
-    cheapest of all when none converged."""
-    n = len(starts)
-    workers = min(n, workers or os.cpu_count() or 1)
-    results: list[SolverResult | None] = [None] * n
+def rank_key(res: SolverResult) -> tuple:
+    """Sort key of a result: a converged start beats an unconverged one whatever their costs (only
+    a converged plan is a local optimum), a finite cost beats a NaN; then the lower cost wins."""
+    return (not np.isfinite(res.cost), not res.converged, res.cost)
 
-    def report(i, res):
-        results[i] = res
-        echo(f"  start {i + 1:2d}/{n} {starts[i].name:58s} cost {res.cost:.6g}  {res.status:18s} "
-             f"{res.iterations:4d} it  {res.wall_time_s:6.2f} s")
 
-    jobs = [(i, s.U0) for i, s in enumerate(starts)]
-    if workers <= 1 or "fork" not in mp.get_all_start_methods():
-        for i, U0 in jobs:
-            report(i, _timed_solve(solve, U0))
-    else:
-        _solve_forked(solve, jobs, workers, report)
-    # A converged start beats an unconverged one whatever their costs: only a converged plan is a
-    # (certified) local optimum; among equals, the lowest cost wins.
-    best = min(range(n), key=lambda i: (not np.isfinite(results[i].cost), not results[i].converged, results[i].cost))
-    return best, results
+def best_index(results: list[SolverResult]) -> int:
+    return min(range(len(results)), key=lambda i: rank_key(results[i]))
+
+
+def _timing_candidates(start: Start, delta: float, search_cfg: dict, horizon: float, tau: float):
+    """Schedules with one jump moved by +-delta (order kept, jumps at least min_dwell apart)."""
+    times = [t for t, _ in start.schedule]
+    labels = [lab for _, lab in start.schedule]
+    gap = search_cfg["min_dwell_s"]
+    out = []
+    for j, sign in itertools.product(range(len(times)), (1.0, -1.0)):
+        new = list(times)
+        new[j] = round(new[j] + sign * delta, 6)
+        ok = tau <= new[j] <= horizon - 2 * tau and all(b - a >= gap - 1e-9 for a, b in zip(new, new[1:]))
+        if ok:
+            out.append(tuple(zip(new, labels)))
+    return out
+
+
+class Search:
+    """The three stages of the module docstring over one problem and one StartRunner; every start
+    solved is appended to `starts` / `results`."""
+
+    def __init__(self, problem: EyeHandProblem, search_cfg: dict, runner: StartRunner, echo=print):
+        self.problem, self.cfg, self.runner, self.echo = problem, search_cfg, runner, echo
+        self.starts: list[Start] = []
+        self.results: list[SolverResult] = []
+        self._seen: set = set()
+
+    def solve(self, starts: list[Start], report: bool = True) -> list[int]:
+        starts = unique_starts(starts, self._seen)
+        results = self.runner.solve_all(starts)
+        first = len(self.starts)
+        self.starts += starts
+        self.results += results
+        if report:
+            for i, (s, r) in enumerate(zip(starts, results), first):
+                self.echo(f"  {i + 1:3d} {s.stage:8s} {s.name:66s} cost {r.cost:.6g}  {r.status:18s} "
+                          f"{r.iterations:4d} it  {r.wall_time_s:6.2f} s")
+        return list(range(first, len(self.starts)))
+
+    def best(self, indices=None) -> int:
+        idx = list(range(len(self.results))) if indices is None else list(indices)
+        return idx[best_index([self.results[i] for i in idx])]
+
+    def refine_timing(self, i: int) -> int:
+        """Pattern search on the jump times of plan i (stage 3); returns the index of the best."""
+        problem, cfg = self.problem, self.cfg
+        horizon, tau = problem.N * problem.params.tau, problem.params.tau
+        incumbent = i
+        budget = cfg["refine_max_solves"]
+        for delta in cfg["refine_steps_s"]:
+            while budget > 0:
+                inc_start, inc_res = self.starts[incumbent], self.results[incumbent]
+                hands = np.asarray(inc_res.U)[:, :4]
+                cands = [make_start(problem, sch, inc_start.routes, "timing", cfg, hands_U=hands)
+                         for sch in _timing_candidates(inc_start, delta, cfg, horizon, tau)]
+                new = self.solve(cands[:budget], report=False)
+                budget -= len(new)
+                if not new:
+                    break
+                j = self.best(new)
+                if rank_key(self.results[j]) >= rank_key(self.results[incumbent]):
+                    break
+                incumbent = j
+        return incumbent
+
+
+def run_search(problem: EyeHandProblem, search_cfg: dict, solve: Callable[[np.ndarray], SolverResult],
+               workers: int = 0, echo=print, init_U0: np.ndarray | None = None) -> SearchResult:
+    """The three-stage search (module docstring); the best plan is the cheapest converged one."""
+    t0 = time.perf_counter()
+    with StartRunner(solve, workers) as runner:
+        search = Search(problem, search_cfg, runner, echo)
+        stage1 = search.solve(build_starts(problem, search_cfg, init_U0))
+        scheduled = [i for i in stage1 if search.starts[i].schedule] or stage1
+        best_schedule = search.starts[search.best(scheduled)].schedule
+        search.solve(route_starts(problem, best_schedule, search_cfg))
+        refined = []
+        for i in distinct_best(search, search_cfg["refine_plans"]):
+            before = search.results[i].cost
+            j = search.refine_timing(i)
+            refined.append(j)
+            echo(f"  timing of {search.starts[i].name}: cost {before:.6g} -> {search.results[j].cost:.6g} "
+                 f"({search.starts[j].name})")
+        best = search.best()
+    return SearchResult(search.starts, search.results, best, time.perf_counter() - t0)
+
+
+def distinct_best(search: Search, n: int) -> list[int]:
+    """Indices of the n best converged plans with a gaze schedule, one per (order, routes)."""
+    order = sorted(range(len(search.results)), key=lambda i: rank_key(search.results[i]))
+    out, kinds = [], set()
+    for i in order:
+        s, r = search.starts[i], search.results[i]
+        kind = (tuple(lab for _, lab in s.schedule), s.routes)
+        if not s.schedule or not r.converged or kind in kinds:
+            continue
+        kinds.add(kind)
+        out.append(i)
+        if len(out) == n:
+            break
+    return out
+
+
+def random_starts(problem: EyeHandProblem, search_cfg: dict, rng: np.random.Generator, count: int) -> list[Start]:
+    """`count` starts drawn at random, for checking the search against a dense random one: a random
+    sequence of up to two distinct gates (either order), followed by the target with probability
+    0.8; jump times uniform over the trial, sorted, at least min_dwell apart; each hand's route
+    uniform over HAND_ROUTES."""
+    from .guesses import HAND_ROUTES
+
+    horizon, tau = problem.N * problem.params.tau, problem.params.tau
+    gap = search_cfg["min_dwell_s"]
+    starts = []
+    while len(starts) < count:
+        gates = list(rng.permutation(["left_gate", "right_gate"])[: rng.integers(0, 3)])
+        labels = gates + (["target"] if rng.random() < 0.8 else [])
+        times = np.sort(rng.uniform(tau, horizon - 0.2, size=len(labels)))
+        if np.any(np.diff(times) < gap):
+            continue
+        routes = tuple(str(r) for r in rng.choice(HAND_ROUTES, size=2))
+        schedule = tuple((round(float(t), 4), lab) for t, lab in zip(times, labels))
+        stage = "schedule" if labels else "plain"
+        start = make_start(problem, schedule, routes, stage, search_cfg)
+        starts.append(replace(start, name=f"random {schedule_name(schedule, routes)}"))
+    return starts
 
 
 def starts_summary(starts: list[Start], results: list[SolverResult]) -> list[dict]:
     return [
-        {"name": s.name, "schedule": [{"time_s": t, "element": lab} for t, lab in s.schedule],
+        {"name": s.name, "stage": s.stage, "routes": list(s.routes),
+         "schedule": [{"time_s": t, "element": lab} for t, lab in s.schedule],
          "cost": r.cost, "status": r.status, "iterations": r.iterations, "solve_time_s": r.wall_time_s,
          "certificate_min_eig_quu": r.info.get("certificate_min_eig_quu"),
          "certificate_margin": r.info.get("certificate_margin")}
         for s, r in zip(starts, results)
     ]
 
+
+assert layout.NU == 6

@@ -17,6 +17,8 @@ model:
   latency_speed: 0.3         # gaussian: eye speed (scene widths/s) that resets k. Tuned (was 1.0, ~45 deg/s): at 1.0 the eye glided to a
                              # near gate at 0.5 sw/s (k kept, vision kept) instead of a saccade; 0.3 (~13 deg/s) makes every relocation a
                              # saccade. Cost: following a hand (~0.3 sw/s) now blinds, so no smooth pursuit (README, regimes)
+  latency_rate: 50.0         # gaussian: decay rate of k (1/s) while the eye moves at latency_speed, so that the reset does
+                             # not depend on tau; 50/s = 1/tau at tau 0.02 s, the per-step reset of earlier versions
   alpha_k: 1000.0            # paper's value
   norm_eps: 1.0e-5           # smoothing of |a_e| = sqrt(a.a + eps^2); small so vision settles at a fixation (docs/model.md)
   latency_norm: shifted      # paper: sqrt(a.a+eps^2) | shifted: minus eps, exactly 0 at rest so k grows by tau per still step
@@ -53,7 +55,10 @@ cost:
   obstacle_variance: 8.0e-6  # obstacle size as a variance added to the density so it stays bounded. Tuned (was 4e-4, std 0.02) with the gate:
                              # std 0.003, so a hand midway between two seen obstacles 0.04 apart is ~4 std of the hand-obstacle difference
                              # from each (cheap to pass), with unseen ones (std ~0.015) ~1: seeing a gate is what makes it passable
-  obstacle_substeps: 2       # obstacle cost evaluated at this many points per step (guards against tunnelling)
+  obstacle_substeps: 2       # obstacle and gate costs evaluated at this many points per step (guards against tunnelling)
+  gate_weight: 1.0           # the task's instruction, pass between your gate's obstacles (a model extension): cost of
+                             # the probability, under the belief, that a hand crosses its gate's line outside the two
+                             # obstacles (README, the gate cost). 0: eq. 9 alone, and hands go around a gate when cheaper
   target_weight: 1500.0      # w_T on E|hand - target|^2 at the end. Tuned (was 100; the residual is ~0 from ~10 on, sec. 4.1): the weight
                              # also prices the target's variance, i.e. how early the gaze must reach the target; at 100 it stayed on the
                              # second gate until its hand passed (lead 0.03 s), at 500-1500 it leaves 0.15-0.3 s before, as in the paper
@@ -103,17 +108,25 @@ compare:                     # eyehand-compare: tolerances of the verdict `agree
   kkt_primal: 1.0e-6         # NLP constraint residual at the DDP solution
   kkt_dual: 1.0e-4           # NLP Lagrangian gradient at the DDP solution with its costates as multipliers
 
-search:                      # outer search over gaze schedules (local solvers keep the saccade timing of their guess)
+search:                      # the outer search for the task's optimum (README, the search): local solvers keep the shape of their guess
   enabled: true
   include_plain: true        # also solve from the still-gaze guess (the trap's basin), for comparison
-  orders:                    # gaze orders tried; tokens: first_gate, second_gate, left_gate, right_gate, target
+  orders:                    # stage 1, gaze orders tried; tokens: first_gate, second_gate, left_gate, right_gate, target
     - [first_gate, second_gate, target]
     - [second_gate, first_gate, target]
-  lead_times_s: [1.3, 1.0, 0.7]  # gaze enters a gate this long before its hand reaches it (on the guess). Was [0.6, 0.3]: the best plans
-                             # go to the first gate at once and jump to the second ~0.2 s before the first hand passes, ~1.3 s before its own
-  target_delays_s: [-0.3, -0.15, 0.0]  # gaze jumps to the target this long after the last gate's hand passed. Was [0.1]; DDP moves a
-                             # jump by < 0.1 s, so the search offers jumps 0-0.3 s before the hand (the cost differs by < 1% among them)
+  lead_times_s: [1.3, 1.0, 0.7]  # stage 1: gaze enters a gate this long before its hand reaches it (on the guess)
+  target_delays_s: [-0.3, -0.15, 0.0]  # stage 1: gaze moves to the target this long after the last gate's hand passed
   min_dwell_s: 0.2           # at least this long between two jumps of a guess
+  saccade_s: 0.06            # a guess's gaze moves between two points in this long (minimum-jerk), the same at any tau
+  routes:                    # stage 2: hand routes [left hand, right hand] tried with the best schedule: through the gate,
+    - [through, through]     # straight to the target, or around the gate on its left / right
+    - [straight, straight]
+    - [left, right]
+    - [right, left]
+  refine_plans: 2            # stage 3: the jump times of this many best plans (one per order and routes) are optimised
+  refine_steps_s: [0.16, 0.08, 0.04, 0.02]  # stage 3: pattern-search steps of a jump time, coarse to fine
+  refine_max_solves: 40      # stage 3: at most this many local solves per plan refined
+  init: null                 # a solution.npz (or .npz with controls [N, 6]) added as a start
   workers: 0                 # processes; 0: all cores
 
 # codegen: generated C for the derivatives and the DDP iteration, with its defaults and meaning in CodegenOptions
