@@ -395,19 +395,19 @@ def main(argv=None) -> int:
           + ", ".join(f"{m} iteration {built(it)}" for m, it in iters.items()), flush=True)
 
     # --- the search -----------------------------------------------------------------------------------
-    starts = build_starts(problem, cfg["search"])
     workers = cfg["search"]["workers"]
-    search_samples, best, results = [], None, None
+    search_samples, search = [], None
     for _ in range(args.search_repeats):
         t0 = time.perf_counter()
-        best, results = run_search(starts, ddp_solvers["ddp"].solve, workers, quiet)
+        search = run_search(problem, cfg["search"], ddp_solvers["ddp"].solve, workers, quiet)
         search_samples.append(time.perf_counter() - t0)
+    starts, results, best = search.starts, search.results, search.best
     report["search"] = {"total_s": median(search_samples), "samples_s": search_samples, "n_starts": len(starts),
                         "workers": min(len(starts), workers or os.cpu_count() or 1),
                         "best_start": {"index": best, "name": starts[best].name, "cost": results[best].cost},
                         "starts": [{"name": s.name, "cost": r.cost, "status": r.status, "iterations": r.iterations,
                                     "solve_time_s": r.wall_time_s} for s, r in zip(starts, results)]}
-    print(f"search: {len(starts)} starts on {report['search']['workers']} workers: "
+    print(f"search: {len(starts)} plans solved on {report['search']['workers']} workers: "
           f"{report['search']['total_s']:.2f} s (median of {len(search_samples)}); best start {best + 1} "
           f"({starts[best].name}), cost {results[best].cost:.6g}", flush=True)
 

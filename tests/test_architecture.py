@@ -138,7 +138,7 @@ def test_module_globals_unchanged_by_solves(cache_dir):
     """Solving with both DDP engines, the NLP and the search leaves every module-level dict, list
     and set as it was (a cache or a setting kept in a module would change one)."""
     from eyehand_casadi.codegen import CodegenOptions
-    from eyehand_casadi.search import Start, run_search
+    from eyehand_casadi.search import StartRunner, best_index, given_start
     from eyehand_casadi.solvers.ddp import DDPSolver
     from eyehand_casadi.solvers.nlp import NLPSolver
     from problems import PROBLEMS
@@ -148,10 +148,11 @@ def test_module_globals_unchanged_by_solves(cache_dir):
     before = {name: copy.deepcopy(_mutable_globals(name)) for name in MODULES}
     prob = PROBLEMS["pendulum"]()
     solvers = [DDPSolver(prob, backend=be, codegen=CodegenOptions(cache_dir=str(cache_dir))) for be in ("compiled", "numpy")]
-    starts = [Start(f"s{i}", (), np.full((prob.N, prob.nu), 0.1 * i)) for i in range(3)]
+    starts = [given_start(f"s{i}", np.full((prob.N, prob.nu), 0.1 * i)) for i in range(3)]
     for solver in solvers:
-        best, results = run_search(starts, solver.solve, workers=1, echo=lambda m: None)
-        assert results[best].converged
+        with StartRunner(solver.solve, workers=1) as runner:
+            results = runner.solve_all(starts)
+        assert results[best_index(results)].converged
     assert NLPSolver(prob, "ipopt").solve().converged
     after = {name: _mutable_globals(name) for name in MODULES}
     changed = [f"{name}.{key}" for name in MODULES for key in set(before[name]) | set(after[name])
