@@ -274,15 +274,16 @@ def best_index(results: list[SolverResult]) -> int:
 
 
 def _timing_candidates(start: Start, delta: float, search_cfg: dict, horizon: float, tau: float):
-    """Schedules with one jump moved by +-delta (order kept, jumps at least min_dwell apart)."""
+    """Schedules with one jump moved by +-delta, clipped to the trial (so that a coarse step can
+    move the first jump to the trial's start), order kept, jumps at least min_dwell apart."""
     times = [t for t, _ in start.schedule]
     labels = [lab for _, lab in start.schedule]
     gap = search_cfg["min_dwell_s"]
     out = []
     for j, sign in itertools.product(range(len(times)), (1.0, -1.0)):
         new = list(times)
-        new[j] = round(new[j] + sign * delta, 6)
-        ok = tau <= new[j] <= horizon - 2 * tau and all(b - a >= gap - 1e-9 for a, b in zip(new, new[1:]))
+        new[j] = round(float(np.clip(new[j] + sign * delta, tau, horizon - 2 * tau)), 6)
+        ok = new[j] != times[j] and all(b - a >= gap - 1e-9 for a, b in zip(new, new[1:]))
         if ok:
             out.append(tuple(zip(new, labels)))
     return out

@@ -11,7 +11,7 @@ of the dense search's 3 best plans refined like the search's own (so that the re
 least as good as the best random start).  A row says
 whether the search's plan passes both gates and lies within 0.5% of the best of the dense
 search, and what the cheapest plan that does not pass a gate costs.  Scenes: `--config` files,
-`--shipped` (configs/default.yaml and configs/scenes/*.yaml), `--random K` scenes of
+`--shipped` (the 12 scenes configs/scenes/NN_*.yaml; 01 is the default), `--random K` scenes of
 `eyehand_casadi.scenes.random_scenes(S, K)`.  Last, the gaze's departure from each gate is
 fitted against its hand's arrival over all scenes: does the eye follow the hands or the clock?
 Exit 0 when every scene passes.
@@ -124,9 +124,8 @@ def departure_fit(rows: list[dict]) -> dict | None:
 def scene_configs(args) -> list[tuple[str, list[str], str]]:
     """(label, overrides, config path) of every scene asked for."""
     out = [(Path(c).stem, [], c) for c in args.config]
-    if args.shipped:
-        out.append(("default", [], str(ROOT / "configs" / "default.yaml")))
-        out += [(p.stem[:2], [], str(p)) for p in sorted((ROOT / "configs" / "scenes").glob("*.yaml"))]
+    if args.shipped:  # the 12 scenes of the experiment (scene 01 is the default config's)
+        out += [(p.stem[:2], [], str(p)) for p in sorted((ROOT / "configs" / "scenes").glob("[0-9][0-9]_*.yaml"))]
     for i, sc in enumerate(random_scenes(args.seed, args.random)):
         out.append((f"random {args.seed}/{i}", scene_overrides(sc), str(ROOT / "configs" / "default.yaml")))
     return out

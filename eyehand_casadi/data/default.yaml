@@ -124,8 +124,8 @@ search:                      # the outer search for the task's optimum (README, 
     - [left, right]
     - [right, left]
   refine_plans: 2            # stage 3: the jump times of this many best plans (one per order and routes) are optimised
-  refine_steps_s: [0.16, 0.08, 0.04, 0.02]  # stage 3: pattern-search steps of a jump time, coarse to fine
-  refine_max_solves: 40      # stage 3: at most this many local solves per plan refined
+  refine_steps_s: [0.32, 0.16, 0.08, 0.04, 0.02]  # stage 3: pattern-search steps of a jump time, coarse to fine
+  refine_max_solves: 48      # stage 3: at most this many local solves per plan refined
   init: null                 # a solution.npz (or .npz with controls [N, 6]) added as a start
   workers: 0                 # processes; 0: all cores
 
