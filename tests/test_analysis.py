@@ -13,6 +13,8 @@ from eyehand_casadi.analysis import (animate, analyse, detect_fixations, frame_i
 from eyehand_casadi.analysis import animation as animation_module
 from eyehand_casadi.model import layout
 
+from figures import assert_plane_shows, assert_time_shows, assert_uncertainty_shows, capture_figures
+
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 N, TAU = 150, 0.02
 T = np.arange(N + 1) * TAU  # 0 .. 3 s
@@ -282,27 +284,41 @@ def _assert_png(path):
         assert im.size[0] > 100 and im.size[1] > 100
 
 
-def test_figures_are_valid_png_with_one_marker_per_fixation(tmp_path):
+def test_figures_show_the_paths_and_fixations_where_the_solution_puts_them(tmp_path, monkeypatch):
     sol = make_solution()
     m = analyse(sol)
-    n_fix = len(m["fixations"])
-    assert n_fix == 4
-    paths, info = plot_plane(sol, m, tmp_path / "plane.png")
+    drawn = capture_figures(monkeypatch)
+    # the fixations of the synthetic gaze, by construction: start, right gate, left gate, target
+    known = [GAZE_START, RIGHT_GATE, LEFT_GATE, TARGET]
+    np.testing.assert_allclose([(f["x"], f["y"]) for f in m["fixations"]], known, rtol=0, atol=1e-12)
+    paths, _ = plot_plane(sol, m, tmp_path / "plane.png")
     _assert_png(paths[0])
-    assert info["n_fixation_markers"] == n_fix and info["n_obstacles"] == 4
-    paths, info = plot_time(sol, m, tmp_path / "time")
+    assert_plane_shows(drawn["plane"], sol["mean"], m["fixations"])
+    np.testing.assert_allclose(drawn["plane"].axes[0].collections[0].get_offsets(), known, atol=1e-12)
+    paths, _ = plot_time(sol, m, tmp_path / "time")
     _assert_png(paths[0])
-    assert info["n_fixation_bars"] == [n_fix, n_fix] and info["n_crossings"] == 2
-    paths, info = plot_uncertainty(sol, m, tmp_path / "uncertainty", formats=("png", "pdf"))
+    assert_time_shows(drawn["time"], T, sol["mean"], m["fixations"])
+    # the bars start where the gaze lands: one sample after each jump interval
+    bars = [c for c in drawn["time"].axes[0].collections if c.get_label() == "fixations"][0]
+    starts = [seg[0][0] for seg in bars.get_segments()]
+    assert starts == pytest.approx([0.0] + [(k + 1) * TAU for k, _ in GAZE_SCHEDULE], abs=1e-12)
+    # dotted lines where each hand passes its gate
+    crossings = sorted(ln.get_xdata()[0] for ln in drawn["time"].axes[0].get_lines() if ln.get_linestyle() == ":")
+    assert crossings == pytest.approx([K_RIGHT_PASS * TAU, K_LEFT_PASS * TAU], abs=1e-9)
+    paths, _ = plot_uncertainty(sol, m, tmp_path / "uncertainty", formats=("png", "pdf"))
     assert [p[-3:] for p in paths] == ["png", "pdf"]
     _assert_png(paths[0])
     with open(paths[1], "rb") as fh:
         assert fh.read(5) == b"%PDF-"
-    assert info["n_spans"] == n_fix and info["n_elements"] == 7
-    # a different fixation count shows up in the figure's count
+    assert_uncertainty_shows(drawn["uncertainty"], T, sol["variance"])
+    # one shaded span per fixation over its duration
+    spans = [(p.get_x(), p.get_x() + p.get_width()) for p in drawn["uncertainty"].axes[0].patches]
+    np.testing.assert_allclose(spans, [(f["start_s"], f["end_s"]) for f in m["fixations"]], rtol=0, atol=1e-12)
+    # fewer fixations: fewer markers, at the remaining places
     m2 = analyse(make_solution(schedule=((20, RIGHT_GATE), (90, TARGET))))
-    _, info2 = plot_plane(sol, m2, tmp_path / "plane2")
-    assert info2["n_fixation_markers"] == len(m2["fixations"]) == 3
+    plot_plane(sol, m2, tmp_path / "plane2")
+    np.testing.assert_allclose(drawn["plane2"].axes[0].collections[0].get_offsets(),
+                               [GAZE_START, RIGHT_GATE, TARGET], atol=1e-12)
     # without formats, a .pdf path gives a PDF
     paths, _ = plot_convergence([1.0], [1.0], tmp_path / "conv.pdf")
     with open(paths[0], "rb") as fh:
@@ -312,16 +328,24 @@ def test_figures_are_valid_png_with_one_marker_per_fixation(tmp_path):
         "conv.pdf", "plane.png", "plane2.png", "time.png", "uncertainty.pdf", "uncertainty.png"]
 
 
-def test_convergence_plot_handles_empty_and_short_histories(tmp_path):
-    paths, info = plot_convergence([10.0, 5.0, 2.0, 1.9], [1.0, 0.1, 1e-3, 0.0], tmp_path / "c1")
+def test_convergence_plot_draws_the_histories(tmp_path, monkeypatch):
+    drawn = capture_figures(monkeypatch)
+    paths, _ = plot_convergence([10.0, 5.0, 2.0, 1.9], [1.0, 0.1, 1e-3, 0.0], tmp_path / "c1")
     _assert_png(paths[0])
-    assert info == {"n_cost": 4, "n_grad": 3, "cost_log": True}
-    paths, info = plot_convergence([], None, tmp_path / "c2")
+    ax_c, ax_g = drawn["c1"].axes
+    np.testing.assert_array_equal(ax_c.get_lines()[0].get_xydata(), [[0, 10.0], [1, 5.0], [2, 2.0], [3, 1.9]])
+    np.testing.assert_array_equal(ax_g.get_lines()[0].get_xydata(), [[0, 1.0], [1, 0.1], [2, 1e-3]])  # 0 left out
+    assert ax_c.get_yscale() == "log" and ax_g.get_yscale() == "log"
+    paths, _ = plot_convergence([], None, tmp_path / "c2")
     _assert_png(paths[0])
-    assert info["n_cost"] == 0 and info["n_grad"] == 0
-    paths, info = plot_convergence([-3.0], [float("nan")], tmp_path / "c3")
+    ax_c, ax_g = drawn["c2"].axes
+    assert ax_c.get_lines() == [] and ax_g.get_lines() == []
+    assert "no cost history" in [x.get_text() for x in ax_c.texts]
+    paths, _ = plot_convergence([-3.0], [float("nan")], tmp_path / "c3")
     _assert_png(paths[0])
-    assert info == {"n_cost": 1, "n_grad": 0, "cost_log": False}
+    ax_c, ax_g = drawn["c3"].axes
+    np.testing.assert_array_equal(ax_c.get_lines()[0].get_xydata(), [[0, -3.0]])
+    assert ax_c.get_yscale() == "linear" and ax_g.get_lines() == []
 
 
 def test_animation_gif_has_the_expected_frames(tmp_path):
@@ -329,8 +353,10 @@ def test_animation_gif_has_the_expected_frames(tmp_path):
     path, info = animate(sol, tmp_path / "movie.gif", max_frames=12)
     with Image.open(path) as im:
         assert im.format == "GIF"
-        n = sum(1 for _ in ImageSequence.Iterator(im))
-    assert n == 12 == info["n_frames"]
+        frames = [np.asarray(f.convert("RGB"), dtype=float) for f in ImageSequence.Iterator(im)]
+    assert len(frames) == 12 == info["n_frames"]
+    # consecutive frames differ: the hands and the gaze move in every interval of the synthetic plan
+    assert all(np.abs(b - a).mean() > 0.01 for a, b in zip(frames, frames[1:]))
     assert info["frame_indices"][0] == 0 and info["frame_indices"][-1] == N
     assert [p.name for p in tmp_path.iterdir()] == ["movie.gif"]
 

@@ -16,6 +16,8 @@ from PIL import Image, ImageSequence
 from eyehand_casadi.config import load_config
 from eyehand_casadi.pipeline import run_solve
 
+from figures import assert_plane_shows, assert_time_shows, assert_uncertainty_shows, capture_figures
+
 ROOT = Path(__file__).resolve().parent.parent
 REGIMES = ROOT / "configs" / "regimes"
 COARSE = ["horizon.tau=0.04", "horizon.N=75", "solver.verbose=0"]
@@ -59,9 +61,17 @@ def mirrored_overrides(cfg) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def default_run(tmp_path_factory, cache_dir):
+def default_figures():
+    """The figures of the default run, as drawn (filled by default_run)."""
+    return {}
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory, cache_dir, default_figures):
     out = tmp_path_factory.mktemp("behaviour-default")
-    cfg, run = solve(out, cache_dir, animate=True)
+    with pytest.MonkeyPatch.context() as mp:
+        capture_figures(mp, default_figures)
+        cfg, run = solve(out, cache_dir, animate=True)
     return cfg, run
 
 
@@ -164,27 +174,34 @@ def _count_colour(img, rgb, tol=40.0):
 BLUE, RED, BLACK = (31, 119, 180), (214, 39, 40), (0, 0, 0)  # tab:blue (left hand), tab:red (right hand)
 
 
-def test_figures_are_written_and_show_the_solution(default_run):
+def test_figures_are_written_and_show_the_solution(default_run, default_figures):
     cfg, run = default_run
     out = Path(run.out_dir)
     s = run.summary
     for name in ("plane", "time", "uncertainty", "convergence"):
         p = out / f"{name}.png"
         assert p.is_file() and p.stat().st_size > 10_000, p
-        img = _rgb(p)
-        assert img.std() > 5.0  # not a blank canvas
-    plane, time_ = _rgb(out / "plane.png"), _rgb(out / "time.png")
-    for img in (plane, time_):
-        assert _count_colour(img, BLUE) > 200 and _count_colour(img, RED) > 200  # both hands drawn
-    assert _count_colour(plane, BLACK) > 100  # the obstacles
-    # what was drawn matches the metrics: one marker / bar per fixation, four obstacles, two hands
-    from eyehand_casadi.analysis import plots
+        assert _rgb(p).std() > 5.0  # not a blank canvas
+    # what was drawn is the saved solution: paths, obstacles, fixation markers and bars, variances
     with np.load(out / "solution.npz") as z:
-        arrays = {k: z[k] for k in z.files}
-    _, info = plots.plot_plane(arrays, None, out / "check_plane.png")
-    assert info == {"n_fixation_markers": len(s["fixations"]), "n_obstacles": 4, "n_hand_paths": 2}
-    _, info = plots.plot_time(arrays, None, out / "check_time.png")
-    assert info["n_fixation_bars"] == [len(s["fixations"])] * 2 and info["n_crossings"] == 2
+        t, mean, variance = z["t"], z["mean"], z["variance"]
+    fix = s["fixations"]
+    assert len(fix) >= 3  # the two gates and the target
+    assert_plane_shows(default_figures["plane"], mean, fix)
+    assert_time_shows(default_figures["time"], t, mean, fix)
+    assert_uncertainty_shows(default_figures["uncertainty"], t, variance)
+    # each marker sits where the gaze rests during that fixation (read against the saved gaze path):
+    # at its mean over the fixation, and the gaze stays inside the fovea around it
+    markers = default_figures["plane"].axes[0].collections[0].get_offsets()
+    for (x, y), f in zip(markers, fix):
+        inside = (t >= f["start_s"] - 1e-9) & (t <= f["end_s"] + 1e-9)
+        gaze = mean[inside, 4:6]
+        np.testing.assert_allclose([x, y], gaze.mean(axis=0), rtol=0, atol=1e-12)
+        assert np.max(np.hypot(gaze[:, 0] - x, gaze[:, 1] - y)) < cfg["model"]["eta"], f
+    # the convergence figure: the best start's cost history
+    conv = default_figures["convergence"].axes[0].get_lines()[0].get_ydata()
+    np.testing.assert_allclose(conv, run.result.cost_history, rtol=1e-15)
+    assert conv[-1] == pytest.approx(s["cost"], rel=1e-12)
 
 
 def test_movie_is_written_and_moves(default_run):

@@ -42,7 +42,10 @@ def test_quick_benchmark_writes_every_field(bench, cache_dir, tmp_path, capsys):
         assert isinstance(s["iterations"], int) and s["iterations"] > 0
         assert isinstance(s["status"], str) and s["status"]
         assert len(s["wall_time_samples_s"]) == 1  # one repeat in quick mode
-    assert r["solvers"]["ddp"]["ratio_to_ddp"] == pytest.approx(1.0)
+    t_ddp = r["solvers"]["ddp"]["wall_time_s"]
+    for name, s in r["solvers"].items():
+        assert s["ratio_to_ddp"] == pytest.approx(s["wall_time_s"] / t_ddp, rel=1e-12), name
+    assert r["targets"]["ipopt_over_ddp"]["value"] == r["solvers"]["ipopt"]["ratio_to_ddp"]
     assert r["solvers"]["ddp"]["backend"] == "compiled" and r["solvers"]["ddp-numpy"]["backend"] == "numpy"
     # same optimum (the iteration counts may differ by the last steps: at convergence the stopping
     # tests compare cost changes at the rounding level)
@@ -61,7 +64,11 @@ def test_quick_benchmark_writes_every_field(bench, cache_dir, tmp_path, capsys):
                 "kernel_sweep_s", "kernel_rollout_s"):
         number(f[key])
     number(r["search"]["total_s"])
-    assert r["search"]["n_starts"] == len(r["search"]["starts"]) >= 2
+    assert len(r["search"]["starts"]) >= 2
+    srch = r["search"]
+    converged = [s["cost"] for s in srch["starts"] if s["status"] == "converged"]
+    assert srch["best_start"]["cost"] == min(converged or [s["cost"] for s in srch["starts"]])
+    assert srch["starts"][srch["best_start"]["index"]]["name"] == srch["best_start"]["name"]
     rows = r["scaling"]["rows"]
     assert [row["N"] for row in rows] == [10, 20]
     for row in rows:

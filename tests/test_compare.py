@@ -48,6 +48,12 @@ def test_report_written_as_json(report, coarse_cfg):
 
     data = json.loads((Path(coarse_cfg["output"]["dir"]) / "comparison.json").read_text())
     assert data["agree"] is True and set(data["solvers"]) == {"ipopt", "fatrop"}
+    for solver, rep in data["solvers"].items():
+        # the relative difference is that of the two costs in the file, and both solved
+        a, b = rep["ddp"]["cost"], rep["nlp"]["cost"]
+        assert rep["cost_rel_diff"] == pytest.approx(abs(a - b) / max(1.0, abs(a)), rel=1e-9, abs=1e-18)
+        assert rep["ddp"]["converged"] and rep["nlp"]["converged"] and rep["nlp"]["solver"] == solver
+        assert a == pytest.approx(report["solvers"][solver]["ddp"]["cost"], rel=1e-15)
 
 
 def test_verdict_is_false_for_a_different_local_minimum(coarse_cfg):

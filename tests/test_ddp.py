@@ -441,13 +441,19 @@ def test_iteration_table_log_and_timings(backend):
     assert any("timings" in ln for ln in lines)
     log = res.info["log"]
     assert len(log) == res.iterations
-    assert json.loads(json.dumps(log, allow_nan=False)) == log
+    json.dumps(log, allow_nan=False)  # JSON without NaN
     accepted = [g["cost"] for g in log if g["accepted"]]
     assert [res.cost_history[0]] + accepted == res.cost_history
+    # the table's columns are the iterates: cost, alpha and lambda of each row, read back
+    cols = [ln.split() for ln in rows]
+    assert [float(c[1]) for c in cols] == pytest.approx(res.cost_history, rel=1e-5)
+    assert [float(c[4]) for c in cols[1:]] == pytest.approx([g["alpha"] for g in log], rel=1e-2)
+    assert [float(c[5]) for c in cols[1:]] == pytest.approx([g["lambda"] for g in log], rel=1e-2, abs=1e-300)
+    X, J = prob.rollout(res.U)
+    assert res.cost == pytest.approx(J, rel=1e-12) and res.cost_history[-1] == res.cost
     t = res.info["timings"]
-    for key in ("derivatives", "backward_pass", "forward_pass", "total"):
-        assert t[key] >= 0.0
     assert t["derivatives"] + t["backward_pass"] + t["forward_pass"] <= t["total"]
+    assert t["per_iteration"] == pytest.approx((t["total"] - t["setup"] - t["build"]) / res.iterations, rel=1e-12)
     # Replaying the saved log through the same callback gives the live table's rows.
     replayed = []
     replay(log, res.cost_history, (IterationTable(replayed.append, summary=False),))

@@ -141,7 +141,7 @@ def test_kkt_residuals_zero_at_solution_nonzero_when_perturbed(pend, pend_soluti
     assert bad["dual"] > 1e-4
 
 
-def test_solver_reported_infeasibilities(pend_solutions):
+def test_solver_reported_infeasibilities(pend, pend_solutions):
     ip = pend_solutions["ipopt"]
     assert ip.info["infeasibility_source"] == "ipopt"
     assert ip.info["primal_infeasibility"] <= 1e-8
@@ -151,6 +151,12 @@ def test_solver_reported_infeasibilities(pend_solutions):
     assert fa.info["primal_infeasibility"] <= 1e-8 and fa.info["dual_infeasibility"] <= 1e-8
     json.dumps(ip.info)  # JSON-friendly
     json.dumps(fa.info)
+    # the solvers' own figures agree with the KKT residuals evaluated here at their solutions
+    for res in (ip, fa):
+        kkt = kkt_residuals(pend, res.X, res.U, res.costates)
+        assert kkt["primal"] <= 1e-8 and kkt["dual"] <= 1e-6
+    # Ipopt's log: the last objective is the cost of the returned trajectory
+    assert ip.info["iteration_log"]["obj"][-1] == pytest.approx(ip.cost, rel=1e-9)
 
 
 def test_warm_start_with_multipliers(pend, pend_solutions):
