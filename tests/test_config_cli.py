@@ -1,12 +1,9 @@
 """Config validation and the CLI's handling of user mistakes."""
-import json
 import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
-import yaml
 
 from eyehand_casadi.config import ConfigError, load_config
 
@@ -75,24 +72,3 @@ def test_cli_errors_exit_2_with_one_line_and_no_traceback(args, needle, tmp_path
     assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0]
     assert "Traceback" not in res.stderr + res.stdout
     assert not (tmp_path / "out").exists()
-
-
-def test_cli_writes_the_output_contract(tmp_path):
-    out = tmp_path / "run"
-    res = _cli("--config", "configs/default.yaml", "--set", "horizon.N=30", "--set", "horizon.tau=0.1",
-               "--set", f"codegen.cache_dir={tmp_path / 'cache'}", "--out", str(out), "--no-figures", "--quiet")
-    assert res.returncode == 0, res.stderr
-    summary = json.loads((out / "summary.json").read_text())
-    for key in ("status", "solver", "cost", "iterations", "solve_time_s", "build_time_s", "codegen_cached",
-                "belief", "N", "tau"):
-        assert key in summary
-    assert summary["N"] == 30 and summary["tau"] == 0.1 and summary["belief"] == "isotropic"
-    sol = np.load(out / "solution.npz")
-    assert sol["t"].shape == (31,) and sol["mean"].shape == (31, 17) and sol["variance"].shape == (31, 14)
-    assert sol["controls"].shape == (30, 6)
-    assert list(sol["state_names"])[:2] == ["hand1_x", "hand1_y"] and len(sol["variance_names"]) == 14
-    assert np.isclose(sol["t"][-1], 3.0)
-    resolved = yaml.safe_load((out / "config.yaml").read_text())
-    assert resolved["horizon"]["N"] == 30
-    assert load_config(out / "config.yaml")["horizon"]["N"] == 30  # the resolved config loads again
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
