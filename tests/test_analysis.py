@@ -154,6 +154,21 @@ def test_slow_motion_is_not_a_saccade():
     assert fix == [] and len(sac) == 1 and (sac[0].start_index, sac[0].end_index) == (0, N)
 
 
+def test_default_threshold_separates_the_models_saccades_from_pursuit():
+    """What the default threshold is for (fixations.py): the solutions' saccades glide at about
+    0.9 scene widths/s and must be saccades; pursuit of a hand at up to 1.5 x its mean 0.3 scene
+    widths/s must stay inside a fixation."""
+    for speed, saccade in ((0.9, True), (0.45, False)):
+        g = np.tile([0.3, 0.5], (N + 1, 1))
+        g[50:60, 0] += speed * TAU * np.arange(1, 11)  # 10 intervals at `speed`
+        g[60:, 0] = g[59, 0]
+        fix, sac = detect_fixations(T, g)
+        if saccade:
+            assert [(f.start_index, f.end_index) for f in fix] == [(0, 49), (59, N)] and len(sac) == 1
+        else:
+            assert [(f.start_index, f.end_index) for f in fix] == [(0, N)] and sac == []
+
+
 # ---------------------------------------------------------------- labelling and timing
 def test_order_labels_and_gaze_lead():
     m = analyse(make_solution())

@@ -190,3 +190,70 @@ def test_compare_config_error_exits_2(tmp_path, cheap):
     res = compare(out, cheap, "--set", "compare.cost_rel=-1")
     assert res.returncode == 2 and res.stderr.startswith("error: compare.cost_rel")
     assert not out.exists()
+
+
+# one saccadic start (the first order, one lead time), so that the eye moves and the latency matters
+ONE_START = ["search.enabled=true", "search.include_plain=false", "search.orders=[[first_gate, second_gate, target]]",
+             "search.lead_times_s=[1.0]", "search.target_delays_s=[0.0]", "solver.max_iterations=3"]
+
+
+def _sets(items):
+    return [a for v in items for a in ("--set", v)]
+
+
+@pytest.fixture(scope="module")
+def isotropic_3(tmp_path_factory, cheap):
+    """Three DDP iterations of the default (isotropic belief) from one saccadic start: the reference
+    of the variants below."""
+    out = tmp_path_factory.mktemp("iso3")
+    res = solve(out, cheap, *_sets(ONE_START))
+    assert res.returncode == 1, res.stderr
+    return _contract(out)
+
+
+def _latency_ref(k, a_e, p):
+    speed = np.hypot(a_e[:, 0], a_e[:, 1])
+    if p.latency_model == "gaussian":
+        return p.tau + k * np.exp(-(speed / (p.latency_speed * p.tau)) ** 2)
+    measure = np.sqrt(speed ** 2 + p.norm_eps ** 2) - (p.norm_eps if p.latency_norm == "shifted" else 0.0)
+    return p.tau + k / (1 + p.alpha_k * measure)
+
+
+@pytest.mark.parametrize("variant", [
+    ["belief=diagonal"],  # (the full belief takes 1.5 min here; test_model.py checks it against the isotropic one)
+    ["model.latency_model=paper"], ["model.latency_model=paper", "model.latency_norm=paper"],
+    ["model.proprioceptive_cap=none"]], ids=lambda v: "+".join(v))
+def test_model_variants_run_end_to_end(tmp_path, cheap, isotropic_3, variant):
+    """Each variant through the whole program (three DDP iterations from one saccadic start): the
+    saved plan's cost, recomputed in this process from the written config.yaml, is the reported
+    one, and its latency follows the variant's eq. 5; the exact belief forms give the isotropic
+    run's iterates."""
+    from eyehand_casadi.config import model_parameters
+    from eyehand_casadi.pipeline import build
+
+    out = tmp_path / "run"
+    res = solve(out, cheap, *_sets(ONE_START + variant))
+    assert res.returncode == 1, res.stderr  # three iterations do not converge
+    summary, sol = _contract(out)
+    assert summary["status"] == "max_iterations" and summary["iterations"] == 3
+    cfg = load_config(out / "config.yaml", ["codegen.enabled=false", "solver.backend=numpy"])
+    for v in variant:
+        key, value = v.split("=")
+        section, _, name = key.partition(".")
+        assert (cfg[section][name] if name else cfg[section]) == value
+    problem, _ = build(cfg, lambda m: None)
+    X, J = problem.ocp.rollout(sol["controls"])
+    assert summary["cost"] == pytest.approx(J, rel=1e-9)
+    np.testing.assert_allclose(sol["variance"], problem.split(X)[1], rtol=1e-9, atol=0)
+    p = model_parameters(cfg)
+    k, a_e = sol["mean"][:, 6], sol["controls"][:, 4:6]
+    np.testing.assert_allclose(k[1:], _latency_ref(k[:-1], a_e, p), rtol=1e-9, atol=0)
+    assert k.min() < 0.5 * k.max()  # the plan has saccades: the latency was reset
+    iso_summary, iso = isotropic_3
+    if variant[0].startswith("belief="):
+        assert summary["belief"] == variant[0].split("=")[1]
+        assert summary["cost"] == pytest.approx(iso_summary["cost"], rel=1e-10)
+        np.testing.assert_allclose(sol["controls"], iso["controls"], rtol=0, atol=1e-10)
+        np.testing.assert_allclose(sol["variance"], iso["variance"], rtol=1e-9, atol=0)
+    else:
+        assert abs(summary["cost"] / iso_summary["cost"] - 1) > 1e-4  # the variant changed the plan
