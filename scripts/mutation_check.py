@@ -18,6 +18,7 @@ import argparse
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -248,12 +249,18 @@ def _pytest(copy: Path, tests, timeout: float) -> tuple[str, float, str]:
     """('passed' | 'failed' | 'timeout', seconds, first failing test or note)."""
     env = dict(os.environ, PYTHONPATH=str(copy), PYTHONDONTWRITEBYTECODE="1")
     t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+                            cwd=copy, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     try:
-        res = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
-                             cwd=copy, env=env, capture_output=True, text=True, timeout=timeout,
-                             start_new_session=True)
+        stdout, stderr = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
         return "timeout", time.perf_counter() - t0, f"no result within {timeout:.0f} s"
+    finally:
+        if proc.poll() is None:  # timed out or interrupted: end the test run and its children
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    res = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
     dt = time.perf_counter() - t0
     if res.returncode == 0:
         return "passed", dt, ""
@@ -273,9 +280,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="+", metavar="ID", help="run only these mutations")
     ap.add_argument("--list", action="store_true", help="print the mutations and their tests, run nothing")
-    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per test run (a timeout counts as caught)")
+    ap.add_argument("--timeout", type=float, default=600.0, help="seconds per test run (a timeout counts as caught)")
     ap.add_argument("--no-baseline", action="store_true", help="skip the run of the tests on the unmodified copy")
     args = ap.parse_args(argv)
+    # SIGTERM unwinds like Ctrl-C, so the temporary copy is removed and the test run ended
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     ids = [m.id for m in MUTATIONS]
     assert len(ids) == len(set(ids)), "duplicate mutation ids"
     chosen = MUTATIONS if not args.only else [m for m in MUTATIONS if m.id in args.only]

@@ -30,10 +30,28 @@ def wall_problem():
     return OptimalControlProblem(f, l, lf, np.array([0.0]), 3)
 
 
-def _solve(prob, method, regularization, backend, cache_dir, **kw):
+class _FactorisationWatch:
+    """print_fn at verbose 2: records the lambda of every failed factorisation, and stops a solve
+    that keeps failing (a schedule that never raises lambda would loop forever)."""
+
+    def __init__(self, limit=200):
+        self.failed, self.limit = [], limit
+
+    def __call__(self, msg, *args, **kwargs):
+        if "backward pass failed" in str(msg):
+            self.failed.append(float(str(msg).rsplit("lambda", 1)[1]))
+            if len(self.failed) > self.limit:
+                raise AssertionError(f"{self.limit} failed factorisations: lambda stuck at {self.failed[-1]}")
+
+
+def _solve(prob, method, regularization, backend, cache_dir, watch=None, **kw):
+    """solve_ddp at verbose 2 with a _FactorisationWatch (so that a schedule stuck at one lambda
+    fails the test instead of hanging it)."""
     if backend == "compiled":
         assert compiled_iteration(prob, method, regularization, cache_dir=str(cache_dir), log=lambda m: None) is not None
-    res = solve_ddp(prob, options=DDPOptions(method=method, regularization=regularization, backend=backend, **kw))
+    watch = watch or _FactorisationWatch()
+    res = solve_ddp(prob, options=DDPOptions(method=method, regularization=regularization, backend=backend,
+                                             verbose=2, print_fn=watch, **kw))
     assert res.info["backend"] == backend
     return res
 
@@ -58,24 +76,10 @@ def test_lambda_rises_at_a_saddle_until_the_solver_gives_up(method, regularizati
     assert res.info["lambda_final"] > lams[-1]
 
 
-class _FactorisationWatch:
-    """print_fn at verbose 2: records the lambda of every failed factorisation, and stops a solve
-    that keeps failing (a schedule that never raises lambda would loop forever)."""
-
-    def __init__(self, limit=200):
-        self.failed, self.limit = [], limit
-
-    def __call__(self, msg, *args, **kwargs):
-        if "backward pass failed" in str(msg):
-            self.failed.append(float(str(msg).rsplit("lambda", 1)[1]))
-            if len(self.failed) > self.limit:
-                raise AssertionError(f"{self.limit} failed factorisations: lambda stuck at {self.failed[-1]}")
-
-
 @pytest.mark.parametrize("method, regularization, backend", ENGINES, ids=IDS)
 def test_lambda_rises_after_every_failed_factorisation(method, regularization, backend, cache_dir):
     watch = _FactorisationWatch()
-    res = _solve(nonconvex_problem(0.5), method, regularization, backend, cache_dir, verbose=2, print_fn=watch)
+    res = _solve(nonconvex_problem(0.5), method, regularization, backend, cache_dir, watch)
     assert len(watch.failed) >= 2, "the test problem must make factorisations fail"
     # the failures of each iteration, then the lambda that factorised (the one in the log)
     pos = 0

@@ -51,7 +51,10 @@ def test_search_beats_the_still_eye_with_saccades_and_a_certificate(solved):
     plain = next(s for s in starts if s["name"] == "plain")
     assert result.status == "converged"
     assert result.cost < plain["cost"] * 0.95  # saccadic plans are markedly cheaper than the trap
+    # the winner is the cheapest converged start, and its cost is that of its own plan
     assert result.cost == min(s["cost"] for s in starts if s["status"] == "converged")
+    _, J = problem.ocp.rollout(result.U)
+    assert result.cost == pytest.approx(J, rel=1e-12)
     assert plan.extra["certificate_min_eig_quu"] > 0
     metrics = analyse(solution_arrays(problem, result))
     assert metrics["saccades"] >= 2
