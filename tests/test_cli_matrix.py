@@ -64,7 +64,7 @@ def reference():
                                  "solver.backend=numpy", *extra])
         problem, _ = build(cfg, lambda m: None)
         U0 = plain_guess(problem.scene, problem.N, problem.params.tau)
-        runs = {m: solve_ddp(problem.ocp, U0=U0, options=ddp_options(cfg, 0, method=m)) for m in ("ddp", "ilqr")}
+        runs = {m: solve_ddp(problem.ocp, U0, options=ddp_options(cfg, m), backend="numpy") for m in ("ddp", "ilqr")}
         out[variant] = (problem, runs)
     return out
 

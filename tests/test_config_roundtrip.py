@@ -6,7 +6,7 @@ import dataclasses
 import pytest
 import yaml
 
-from eyehand_casadi.config import DEFAULT_CONFIG, SCHEMA, Field, load_config, model_parameters, scene
+from eyehand_casadi.config import SCHEMA, Field, load_config, model_parameters, scene
 from eyehand_casadi.io import write_yaml_atomic
 
 
@@ -66,11 +66,9 @@ def changed():
     return default, cfg
 
 
-def test_every_key_is_in_the_defaults_and_the_schema():
-    default = load_config(None)
-    raw = yaml.safe_load(DEFAULT_CONFIG.read_text())
+def test_every_key_of_the_schema_has_a_default():
+    default = load_config(None)  # _leaves raises KeyError for a schema key without a value
     keys = [k for k, _, _ in _leaves(default, SCHEMA)]
-    assert keys == [k for k, _, _ in _leaves(raw, SCHEMA)]  # default.yaml has every key of the schema
     assert len(keys) == len(set(keys)) > 60
 
 

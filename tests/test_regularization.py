@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from eyehand_casadi.ocp import OptimalControlProblem
+from eyehand_casadi.solvers.callbacks import Callback
 from eyehand_casadi.solvers.ddp import DDPOptions, solve_ddp
-from eyehand_casadi.solvers.ddp_compiled import compiled_iteration
 
 from problems import nonconvex_problem
 
@@ -30,35 +30,33 @@ def wall_problem():
     return OptimalControlProblem(f, l, lf, np.array([0.0]), 3)
 
 
-class _FactorisationWatch:
-    """print_fn at verbose 2: records the lambda of every failed factorisation, and stops a solve
-    that keeps failing (a schedule that never raises lambda would loop forever)."""
+class _FactorisationWatch(Callback):
+    """Records the lambda of every failed factorisation (the solver's `detail` messages), and stops
+    a solve that keeps failing (a schedule that never raises lambda would loop forever)."""
 
     def __init__(self, limit=200):
         self.failed, self.limit = [], limit
 
-    def __call__(self, msg, *args, **kwargs):
-        if "backward pass failed" in str(msg):
-            self.failed.append(float(str(msg).rsplit("lambda", 1)[1]))
+    def detail(self, text):
+        if "backward pass failed" in text:
+            self.failed.append(float(text.rsplit("lambda", 1)[1]))
             if len(self.failed) > self.limit:
                 raise AssertionError(f"{self.limit} failed factorisations: lambda stuck at {self.failed[-1]}")
 
 
-def _solve(prob, method, regularization, backend, cache_dir, watch=None, **kw):
-    """solve_ddp at verbose 2 with a _FactorisationWatch (so that a schedule stuck at one lambda
-    fails the test instead of hanging it)."""
-    if backend == "compiled":
-        assert compiled_iteration(prob, method, regularization, cache_dir=str(cache_dir), log=lambda m: None) is not None
+def _solve(prob, method, regularization, backend, watch=None, **kw):
+    """solve_ddp watched by a _FactorisationWatch (so that a schedule stuck at one lambda fails the
+    test instead of hanging it), checking that the asked engine ran."""
     watch = watch or _FactorisationWatch()
-    res = solve_ddp(prob, options=DDPOptions(method=method, regularization=regularization, backend=backend,
-                                             verbose=2, print_fn=watch, **kw))
+    res = solve_ddp(prob, None, None, DDPOptions(method=method, regularization=regularization, **kw),
+                    backend=backend, callbacks=(watch,))
     assert res.info["backend"] == backend
     return res
 
 
 @pytest.mark.parametrize("method, regularization, backend", ENGINES, ids=IDS)
-def test_lambda_rises_after_every_failed_line_search(method, regularization, backend, cache_dir):
-    res = _solve(wall_problem(), method, regularization, backend, cache_dir, alphas=(1.0,))
+def test_lambda_rises_after_every_failed_line_search(method, regularization, backend):
+    res = _solve(wall_problem(), method, regularization, backend, alphas=(1.0,))
     log = res.info["log"]
     failed = [i for i, e in enumerate(log) if not e["accepted"]]
     assert len(failed) >= 3, "the test problem must make line searches fail"
@@ -68,8 +66,8 @@ def test_lambda_rises_after_every_failed_line_search(method, regularization, bac
 
 
 @pytest.mark.parametrize("method, regularization, backend", ENGINES, ids=IDS)
-def test_lambda_rises_at_a_saddle_until_the_solver_gives_up(method, regularization, backend, cache_dir):
-    res = _solve(nonconvex_problem(0.0), method, regularization, backend, cache_dir, max_line_search_failures=6)
+def test_lambda_rises_at_a_saddle_until_the_solver_gives_up(method, regularization, backend):
+    res = _solve(nonconvex_problem(0.0), method, regularization, backend, max_line_search_failures=6)
     lams = [e["lambda"] for e in res.info["log"]]
     assert res.status == "line_search_failed" and len(lams) >= 3
     assert all(b > a for a, b in zip(lams, lams[1:])), lams
@@ -77,9 +75,9 @@ def test_lambda_rises_at_a_saddle_until_the_solver_gives_up(method, regularizati
 
 
 @pytest.mark.parametrize("method, regularization, backend", ENGINES, ids=IDS)
-def test_lambda_rises_after_every_failed_factorisation(method, regularization, backend, cache_dir):
+def test_lambda_rises_after_every_failed_factorisation(method, regularization, backend):
     watch = _FactorisationWatch()
-    res = _solve(nonconvex_problem(0.5), method, regularization, backend, cache_dir, watch)
+    res = _solve(nonconvex_problem(0.5), method, regularization, backend, watch)
     assert len(watch.failed) >= 2, "the test problem must make factorisations fail"
     # the failures of each iteration, then the lambda that factorised (the one in the log)
     pos = 0
