@@ -7,6 +7,7 @@ every bug was caught.  Not part of CI: a full run takes about 15-25 minutes on 2
 
     .venv/bin/python scripts/mutation_check.py              # all mutations
     .venv/bin/python scripts/mutation_check.py --list       # the list and its test mapping
+    .venv/bin/python scripts/mutation_check.py --check      # does every mutation still apply?
     .venv/bin/python scripts/mutation_check.py --only cli-unconverged-exit-0 search-converged-rule
 
 Before the mutations, the mapped test files run once on the unmodified copy: a failure there
@@ -112,20 +113,20 @@ MUTATIONS = [
       TERMS + ("tests/test_model.py",), "the full belief's Joseph form without its K W K^T term"),
     # ---- solvers
     M("no-lambda-rise-line-search", "solvers", "eyehand_casadi/solvers/ddp.py",
-      "lam, dlam = increase(lam, dlam)", "lam, dlam = lam, dlam", ("tests/test_regularization.py",),
+      "self.lam.increase()", "pass", ("tests/test_regularization.py",),
       "no lambda increase after a failed line search", occurrence=2),
     M("no-lambda-rise-factorisation", "solvers", "eyehand_casadi/solvers/ddp.py",
-      "lam, dlam = increase(lam, dlam)", "lam, dlam = lam, dlam", ("tests/test_regularization.py",),
+      "self.lam.increase()", "pass", ("tests/test_regularization.py",),
       "no lambda increase after a failed factorisation (a solve that loops forever)", occurrence=1),
     M("line-search-accepts-increase", "solvers", "eyehand_casadi/solvers/ddp.py",
-      "ok_step = True if infeasible_start else ratio > opts.min_decrease_ratio", "ok_step = True",
+      "accepted = True if self.infeasible_start else ratio > o.min_decrease_ratio", "accepted = True",
       ("tests/test_regularization.py", "tests/test_ddp.py"), "DDP accepts steps that raise the cost"),
     M("ilqr-runs-ddp-kernels", "solvers", "eyehand_casadi/solvers/ddp.py",
-      "compiled = compiled_iteration(problem, opts.method, opts.regularization)",
-      "compiled = compiled_iteration(problem, \"ddp\", opts.regularization)", ("tests/test_cli_matrix.py",),
+      "build_compiled_iteration(problem, self.options.method, self.options.regularization,",
+      "build_compiled_iteration(problem, \"ddp\", self.options.regularization,", ("tests/test_cli_matrix.py",),
       "solver.name=ilqr runs the DDP iteration and reports ilqr"),
     M("ilqr-runs-ddp-pipeline", "solvers", "eyehand_casadi/pipeline.py",
-      "opts = ddp_options(cfg, verbose, echo, method=name)", "opts = ddp_options(cfg, verbose, echo, method=\"ddp\")",
+      "functools.partial(ddp_solver(cfg, problem, name, echo).solve", "functools.partial(ddp_solver(cfg, problem, \"ddp\", echo).solve",
       ("tests/test_cli_matrix.py",), "--solver ilqr runs DDP"),
     M("fatrop-flag-success", "solvers", "eyehand_casadi/solvers/nlp.py",
       "status = \"Solve_Succeeded\" if flag == 0 else f\"fatrop_return_flag_{flag}\"",
@@ -151,8 +152,8 @@ MUTATIONS = [
       "unique.setdefault(s.schedule, s)", "unique.setdefault(len(unique), s)", ("tests/test_search_rules.py",),
       "identical starts are solved again"),
     M("search-parallel-order", "search", "eyehand_casadi/search.py",
-      "results[i] = res", "results[n - 1 - i] = res", ("tests/test_search_rules.py",),
-      "with several workers the results land on the wrong starts", occurrence=2),
+      "done[i] = res", "done[len(jobs) - 1 - i] = res", ("tests/test_search_rules.py",),
+      "with several workers the results land on the wrong starts"),
     M("search-gate-order", "search", "eyehand_casadi/search.py",
       "first, second = sorted(crossing, key=crossing.get)", "second, first = sorted(crossing, key=crossing.get)",
       ("tests/test_search.py",), "first_gate means the gate reached second"),
@@ -225,6 +226,10 @@ def _copy_repo(dest: Path) -> None:
             shutil.copy2(src, dest / rel, follow_symlinks=False)
 
 
+def _count(path: Path, old: str) -> int:
+    return path.read_text().count(old)
+
+
 def _apply(copy: Path, m: Mutation) -> str:
     """Apply m in the copy; returns the original text of the file."""
     path = copy / m.file
@@ -281,6 +286,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="+", metavar="ID", help="run only these mutations")
     ap.add_argument("--list", action="store_true", help="print the mutations and their tests, run nothing")
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per test run (a timeout counts as caught)")
+    ap.add_argument("--check", action="store_true", help="only check that every mutation still applies to the code")
     ap.add_argument("--no-baseline", action="store_true", help="skip the run of the tests on the unmodified copy")
     args = ap.parse_args(argv)
     # SIGTERM unwinds like Ctrl-C, so the temporary copy is removed and the test run ended
@@ -297,6 +303,11 @@ def main(argv=None) -> int:
             print(f"{m.id:34s} {m.area:9s} {m.file:40s} {' '.join(Path(t).name for t in m.tests)}\n    {m.what}")
         print(f"{len(chosen)} mutations")
         return 0
+    if args.check:
+        stale = [m.id for m in chosen if _count(ROOT / m.file, m.old) != 1 and m.occurrence is None
+                 or m.occurrence and _count(ROOT / m.file, m.old) < m.occurrence]
+        print(f"{len(chosen) - len(stale)} of {len(chosen)} mutations apply" + (f"; stale: {', '.join(stale)}" if stale else ""))
+        return 1 if stale else 0
     rows = []
     with tempfile.TemporaryDirectory(prefix="eyehand-mutation-") as tmp:
         copy = Path(tmp) / "repo"
