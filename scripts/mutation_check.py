@@ -3,7 +3,7 @@
 Each mutation replaces one line (or a part of it) of the package in a temporary copy of the repo
 (never in this checkout), runs the test files mapped to it (`pytest -x`), and records whether a
 test failed.  The table at the end names the bugs no test catches; the exit code is 0 only when
-every bug was caught.  Not part of CI: a full run takes about 15-25 minutes on 2 cores.
+every bug was caught.  Not part of CI: a full run takes about 10 minutes on 2 cores.
 
     .venv/bin/python scripts/mutation_check.py              # all mutations
     .venv/bin/python scripts/mutation_check.py --list       # the list and its test mapping
