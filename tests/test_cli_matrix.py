@@ -47,7 +47,8 @@ def _contract(out):
     return summary, sol
 
 
-CONVEX = ["--set", "cost.obstacle_weight=0"]  # no obstacles: a problem with one minimum from the still-gaze start
+CONVEX_SETS = ["cost.obstacle_weight=0"]  # no obstacles: a problem with one minimum from the still-gaze start
+CONVEX = [a for s in CONVEX_SETS for a in ("--set", s)]
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +60,7 @@ def reference():
     from eyehand_casadi.solvers.ddp import solve_ddp
 
     out = {}
-    for variant, extra in (("default", []), ("convex", CONVEX[1:])):
+    for variant, extra in (("default", []), ("convex", CONVEX_SETS)):
         cfg = load_config(None, ["horizon.N=40", "horizon.tau=0.075", "search.enabled=false", "codegen.enabled=false",
                                  "solver.backend=numpy", *extra])
         problem, _ = build(cfg, lambda m: None)
