@@ -180,10 +180,10 @@ def test_compare_agrees_exits_0_and_cold_ipopt_reaches_the_ddp_minimum(compared)
 
 def test_compare_exits_1_when_a_tolerance_cannot_be_met(tmp_path, cheap):
     out = tmp_path / "strict"
-    res = compare(out, cheap, "--no-cold", "--set", "compare.kkt_dual=1e-300")
+    res = compare(out, cheap, "--no-cold", "--set", "compare.kkt_dual=1e-12")  # the DDP solution has ~1e-10
     assert res.returncode == 1, res.stderr
     rep = json.loads((out / "comparison.json").read_text())
-    assert rep["agree"] is False and any("kkt_dual" in r for r in rep["reasons"])
+    assert rep["agree"] is False and any("kkt_dual" in r for r in rep["reasons"]) and rep["kkt_at_ddp"]["dual"] > 1e-12
 
 
 def test_compare_config_error_exits_2(tmp_path, cheap):
