@@ -63,6 +63,8 @@ def changed():
     cfg = copy.deepcopy(default)
     for key, value, spec in _leaves(default, SCHEMA):
         _set(cfg, key, _changed(key, value, spec))
+    cfg["belief"] = "full"  # the shared offsets (changed to > 0) need the full covariance
+    assert cfg["belief"] != default["belief"]
     return default, cfg
 
 
