@@ -47,7 +47,7 @@ def _contract(out):
     return summary, sol
 
 
-CONVEX_SETS = ["cost.obstacle_weight=0"]  # no obstacles: a problem with one minimum from the still-gaze start
+CONVEX_SETS = ["cost.obstacle_weight=0", "cost.gate_weight=0"]  # no obstacles: one minimum from the still gaze
 CONVEX = [a for s in CONVEX_SETS for a in ("--set", s)]
 
 
@@ -215,7 +215,7 @@ def isotropic_3(tmp_path_factory, cheap):
 def _latency_ref(k, a_e, p):
     speed = np.hypot(a_e[:, 0], a_e[:, 1])
     if p.latency_model == "gaussian":
-        return p.tau + k * np.exp(-(speed / (p.latency_speed * p.tau)) ** 2)
+        return p.tau + k * np.exp(-p.latency_rate * speed ** 2 / (p.latency_speed ** 2 * p.tau))
     measure = np.sqrt(speed ** 2 + p.norm_eps ** 2) - (p.norm_eps if p.latency_norm == "shifted" else 0.0)
     return p.tau + k / (1 + p.alpha_k * measure)
 

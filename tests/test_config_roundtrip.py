@@ -3,6 +3,7 @@ every model, cost, scene and prior key reaches the parameter it names."""
 import copy
 import dataclasses
 
+import numpy as np
 import pytest
 import yaml
 
@@ -36,7 +37,7 @@ def _changed(key: str, value, spec: Field):
         candidates = [["pdf"], ["png", "pdf"]]
     elif kind == "list_float":
         candidates = [[round(v + 0.05, 6) for v in value]]
-    elif kind == "orders":
+    elif kind in ("orders", "routes"):
         candidates = [list(reversed(value)), value[:1]]
     elif kind == "point":
         candidates = [[round(c + 0.01, 6) for c in value], [round(c - 0.01, 6) for c in value]]
@@ -58,11 +59,14 @@ def _set(tree, dotted, value):
 
 
 @pytest.fixture(scope="module")
-def changed():
+def changed(tmp_path_factory):
     default = load_config(None)
     cfg = copy.deepcopy(default)
     for key, value, spec in _leaves(default, SCHEMA):
         _set(cfg, key, _changed(key, value, spec))
+    init = tmp_path_factory.mktemp("init") / "start.npz"  # search.init is read when the config loads
+    np.savez(init, controls=np.zeros((cfg["horizon"]["N"], 6)))
+    cfg["search"]["init"] = str(init)
     cfg["belief"] = "full"  # the shared offsets (changed to > 0) need the full covariance
     assert cfg["belief"] != default["belief"]
     return default, cfg

@@ -32,7 +32,7 @@ def params():
         base, tau=0.05, sigma_h=0.003, sigma_c=0.0007, sigma_o=6e-4, delay_amplitude=9e-4, mu=0.15, l_k=0.03,
         eta=0.035, l_d=0.005, distance_eps=1e-4, sigma_p=2e-4, proprioceptive_cap="fusion", action_weight=1.3,
         eye_action_weight=0.02, obstacle_weight=0.07, obstacle_variance=3e-5, obstacle_substeps=3,
-        target_weight=900.0, latency_speed=0.4, alpha_k=800.0, norm_eps=2e-3,
+        target_weight=900.0, latency_speed=0.4, latency_rate=35.0, alpha_k=800.0, norm_eps=2e-3, gate_weight=0.8,
     )
 
 
@@ -122,8 +122,8 @@ def test_mean_step_and_latency(params, state, model, norm):
         a[4:6] = a_eye
         got = _eval(lambda s, u: dynamics.mean_step(s, u, p), state, a)
         speed = float(np.hypot(*a_eye))
-        if model == "gaussian":
-            k_next = p.tau + state[K] * math.exp(-(speed / (p.latency_speed * p.tau)) ** 2)
+        if model == "gaussian":  # dk/dt = 1 - r k, r = latency_rate (v / latency_speed)^2, v = speed / tau
+            k_next = p.tau + state[K] * math.exp(-p.latency_rate * (speed / p.tau / p.latency_speed) ** 2 * p.tau)
         else:
             measure = math.sqrt(speed ** 2 + p.norm_eps ** 2) - (p.norm_eps if norm == "shifted" else 0.0)
             k_next = p.tau + state[K] / (1.0 + p.alpha_k * measure)
@@ -164,6 +164,73 @@ def ref_obstacle_cost(s, Sigma, a, p):
             for j in range(m):
                 total += _gauss2(s[hs] + (j / m) * ah - s[bs], S) / m
     return p.tau * p.obstacle_weight * total
+
+
+def _phi(x):
+    return 0.5 * (1.0 + math.erf(x / math.sqrt(2.0)))
+
+
+def _pair(Sigma, ea, eb):
+    """Cov(element a - element b) from the 14 x 14 covariance (element indices as in ELEMENTS)."""
+    ia, ib = 2 * ea, 2 * eb
+    return (Sigma[ia:ia + 2, ia:ia + 2] + Sigma[ib:ib + 2, ib:ib + 2]
+            - Sigma[ia:ia + 2, ib:ib + 2] - Sigma[ib:ib + 2, ia:ia + 2])
+
+
+def ref_gate_cost(s, Sigma, a, p):
+    """w_gate sum over the substeps of each hand's step of P(crossing its gate's line there) x
+    P(outside the two obstacles), both from the belief (costs.gate_cost's docstring)."""
+    m = p.obstacle_substeps
+    total = 0.0
+    for hi, (hs, ah, (ja, jb)) in enumerate(((HAND1, a[0:2], (0, 1)), (HAND2, a[2:4], (2, 3)))):
+        b1, b2 = s[OBSTACLES[ja]], s[OBSTACLES[jb]]
+        e = (b2 - b1) / np.linalg.norm(b2 - b1)
+        n = np.array([-e[1], e[0]])
+        c = 0.5 * (b1 + b2)
+        if n @ (s[TARGET] - c) < 0:
+            n = -n
+        C1, C2 = _pair(Sigma, hi, 3 + ja), _pair(Sigma, hi, 3 + jb)
+        s1 = math.sqrt(e @ C1 @ e + p.obstacle_variance)
+        s2 = math.sqrt(e @ C2 @ e + p.obstacle_variance)
+        sn = math.sqrt(0.5 * (n @ C1 @ n + n @ C2 @ n) + p.obstacle_variance)
+        for j in range(m):
+            start, end = s[hs] + (j / m) * ah, s[hs] + ((j + 1) / m) * ah
+            mass = _phi(n @ (end - c) / sn) - _phi(n @ (start - c) / sn)
+            mid = 0.5 * (start + end)
+            total += mass * (_phi(-(e @ (mid - b1)) / s1) + _phi(-(e @ (b2 - mid)) / s2))
+    return p.gate_weight * total
+
+
+def _at_the_gates(state):
+    """Both hands stepping across their gate's line: hand 1 between its obstacles, off centre,
+    hand 2 just outside its gate (so both factors of the gate cost are far from 0 and 1)."""
+    s = state.copy()
+    s[OBSTACLES[0]], s[OBSTACLES[1]] = [0.40, 0.60], [0.44, 0.602]
+    s[OBSTACLES[2]], s[OBSTACLES[3]] = [0.60, 0.40], [0.64, 0.40]
+    s[TARGET] = [0.5, 0.9]
+    s[HAND1], s[HAND2] = [0.433, 0.597], [0.642, 0.398]
+    return s
+
+
+@pytest.mark.parametrize("belief", ["full", "diagonal", "isotropic"])
+def test_gate_cost(params, state, belief):
+    rng = np.random.default_rng(11)
+    rep = make_representation(belief)
+    Sigma = _covariance(rng) * 0.5
+    if belief == "diagonal":
+        Sigma = np.diag(np.diag(Sigma))
+        P = np.diag(Sigma)
+    elif belief == "isotropic":
+        v7 = rng.uniform(5e-6, 3e-5, 7)
+        Sigma, P = np.diag(np.repeat(v7, 2)), v7
+    else:
+        P = Sigma[np.tril_indices(14)]
+    s = _at_the_gates(state)
+    a = np.array([0.003, 0.008, 0.001, 0.006, 0.02, 0.01])
+    got = _eval(lambda x, Pp, u: costs.gate_cost(x, Pp, u, rep, params), s, P, a)[0]
+    want = ref_gate_cost(s, Sigma, a, params)
+    assert math.isclose(got, want, rel_tol=1e-10)
+    assert 0.05 * params.gate_weight < want < 1.5 * params.gate_weight  # neither negligible nor saturated
 
 
 def ref_terminal_cost(s, Sigma, p):
@@ -260,11 +327,12 @@ def test_problem_functions_compose_the_terms(params, state):
     fn = prob.ocp.functions
     rng = np.random.default_rng(9)
     var = rng.uniform(1e-6, 5e-5, 14)
-    s = _near_obstacles(state)
+    s = _at_the_gates(state)
     x = np.concatenate([s, var])
     a = np.array([0.006, 0.009, -0.004, 0.007, 0.02, 0.01])
     m = params.action_weight * np.array([1, 1, 1, 1, params.eye_action_weight, params.eye_action_weight])
-    want_l = float(np.sum(m * a * a)) / params.tau + ref_obstacle_cost(s, np.diag(var), a, params)
+    want_l = (float(np.sum(m * a * a)) / params.tau + ref_obstacle_cost(s, np.diag(var), a, params)
+              + ref_gate_cost(s, np.diag(var), a, params))
     assert math.isclose(float(fn["l"](x, a)), want_l, rel_tol=1e-10)
     assert math.isclose(float(fn["lf"](x)), ref_terminal_cost(s, np.diag(var), params), rel_tol=1e-12)
     x_next = np.array(fn["f"](x, a)).ravel()

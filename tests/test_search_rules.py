@@ -7,14 +7,14 @@ import pytest
 
 from eyehand_casadi.config import model_parameters, scene
 from eyehand_casadi.problem import build_problem
-from eyehand_casadi.search import Start, build_starts, run_search
+from eyehand_casadi.search import THROUGH, Search, Start, StartRunner, best_index, build_starts
 from eyehand_casadi.solvers.result import SolverResult
 
 
 def _start(i):
     U0 = np.zeros((4, 6))
     U0[0, 0] = i  # the stub reads the start's index back from its guess
-    return Start(f"s{i}", ((0.1 * (i + 1), "target"),), U0)
+    return Start(f"s{i}", ((0.1 * (i + 1), "target"),), THROUGH, "schedule", U0)
 
 
 class StubSolver:
@@ -33,8 +33,9 @@ class StubSolver:
 
 def _search(outcomes, workers=1):
     stub = StubSolver(outcomes)
-    best, results = run_search([_start(i) for i in range(len(outcomes))], stub, workers, echo=lambda m: None)
-    return best, results, stub
+    with StartRunner(stub, workers) as runner:
+        results = runner.solve_all([_start(i) for i in range(len(outcomes))])
+    return best_index(results), results, stub
 
 
 def test_a_converged_start_beats_a_cheaper_unconverged_one():
@@ -94,8 +95,8 @@ def test_duplicate_starts_are_solved_once(default_cfg, problem):
     sc["lead_times_s"] = [1.0, 1.0, 0.7]
     sc["target_delays_s"] = [0.0]
     starts = build_starts(problem, sc)
-    schedules = [s.schedule for s in starts]
-    assert len(schedules) == len(set(schedules)) == 3  # plain + two lead times
+    keys = [s.key for s in starts]
+    assert len(keys) == len(set(keys)) == 3  # plain + two lead times
     calls = []
 
     def solve(U0):
@@ -103,7 +104,9 @@ def test_duplicate_starts_are_solved_once(default_cfg, problem):
         return SolverResult(solver="stub", X=np.zeros((U0.shape[0] + 1, 1)), U=U0, cost=float(np.abs(U0).sum()),
                             status="converged", iterations=1, wall_time_s=0.0)
 
-    run_search(starts, solve, 1, echo=lambda m: None)
-    assert len(calls) == len(starts)
-    # no two solves from the same guess
+    with StartRunner(solve, 1) as runner:
+        search = Search(problem, sc, runner, echo=lambda m: None)
+        search.solve(starts)
+        search.solve(starts)  # a later stage offering the same starts again solves nothing
+    assert len(calls) == len(starts) == len(search.results)
     assert all(not np.array_equal(a, b) for i, a in enumerate(calls) for b in calls[i + 1:])
