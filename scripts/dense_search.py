@@ -12,7 +12,8 @@ least as good as the best random start).  A row says
 whether the search's plan passes both gates and lies within 0.5% of the best of the dense
 search, and what the cheapest plan that does not pass a gate costs.  Scenes: `--config` files,
 `--shipped` (the 12 scenes configs/scenes/NN_*.yaml; 01 is the default), `--random K` scenes of
-`eyehand_casadi.scenes.random_scenes(S, K)`.  Last, the gaze's departure from each gate is
+`eyehand_casadi.scenes.random_scenes(S, K)`.  `--starts 0` runs the search alone (the gate and
+around-the-gate checks without the dense reference).  Last, the gaze's departure from each gate is
 fitted against its hand's arrival over all scenes: does the eye follow the hands or the clock?
 Exit 0 when every scene passes.
 """
@@ -61,15 +62,15 @@ def check_scene(label: str, cfg: dict, n_starts: int, seed: int) -> dict:
             search.refine_timing(i)
     t_dense = time.perf_counter() - t0
     dense = search.results
-    best = best_index(dense)
     facts = plan_facts(problem, ours.result)
-    dense_facts = plan_facts(problem, dense[best])
+    dense_facts = plan_facts(problem, dense[best_index(dense)]) if dense else None
     # the cheapest converged plan, of the search or the dense one, whose hands do not both pass
     failing = [r for r in list(ours.results) + list(dense) if r.converged]
     failing = sorted(failing, key=lambda r: r.cost)
     around = next((r.cost for r in failing if not plan_facts(problem, r)["passes"]), None)
-    excess = (ours.result.cost - dense[best].cost) / abs(dense[best].cost)
-    ok = facts["passes"] and ours.result.converged and excess <= TOLERANCE and (around is None or around > ours.result.cost)
+    excess = (ours.result.cost - dense_facts["cost"]) / abs(dense_facts["cost"]) if dense else None
+    ok = (facts["passes"] and ours.result.converged and (excess is None or excess <= TOLERANCE)
+          and (around is None or around > ours.result.cost))
     return {"scene": label, "search": facts, "search_plans": len(ours.starts), "search_time_s": t_ours,
             "dense": dense_facts, "dense_starts": n_starts, "dense_time_s": t_dense,
             "dense_converged": n_converged, "dense_plans": len(dense),
@@ -87,7 +88,9 @@ def markdown(rows: list[dict], fit: dict | None) -> str:
     for r in rows:
         s, d = r["search"], r["dense"]
         around = "-" if r["cheapest_not_passing"] is None else f"{r['cheapest_not_passing']:.4f}"
-        out.append(f"| {r['scene']} | {s['cost']:.5f} | {d['cost']:.5f} | {100 * r['excess']:+.2f}% | "
+        dense = "-" if d is None else f"{d['cost']:.5f}"
+        excess = "-" if r["excess"] is None else f"{100 * r['excess']:+.2f}%"
+        out.append(f"| {r['scene']} | {s['cost']:.5f} | {dense} | {excess} | "
                    f"{'yes' if s['passes'] else '**no**'} | {'>'.join(short.get(o, o) for o in s['order'])} | "
                    f"{fmt_lead(s['lead_s'])} | {around} | {'yes' if r['ok'] else '**no**'} |")
     n_ok = sum(r["ok"] for r in rows)
@@ -154,9 +157,10 @@ def main(argv=None):
         row = check_scene(label, cfg, args.starts, cfg["seed"] + len(rows))
         rows.append(row)
         s, d = row["search"], row["dense"]
+        dense = "-" if d is None else (f"{d['cost']:.6f} ({row['dense_converged']}/{args.starts} converged, "
+                                       f"{row['dense_time_s']:.0f} s)  excess {100 * row['excess']:+.2f}%")
         print(f"{label:12s} search {s['cost']:.6f} ({row['search_plans']} plans, {row['search_time_s']:.1f} s)  "
-              f"dense {d['cost']:.6f} ({row['dense_converged']}/{args.starts} converged, {row['dense_time_s']:.0f} s)  "
-              f"excess {100 * row['excess']:+.2f}%  passes {s['passes']}  order {'>'.join(s['order'])}  "
+              f"dense {dense}  passes {s['passes']}  order {'>'.join(s['order'])}  "
               f"not passing {row['cheapest_not_passing']}  {'ok' if row['ok'] else 'FAIL'}", flush=True)
     fit = departure_fit(rows)
     text = markdown(rows, fit)

@@ -117,3 +117,22 @@ def test_search_init_adds_a_start_and_bad_files_are_config_errors(coarse_cfg, so
     for name in list(bad) + ["garbage.npz", "missing.npz"]:
         with pytest.raises(ConfigError, match=r"^search\.init: "):
             load_config(None, ["horizon.tau=0.04", "horizon.N=75", f"search.init={tmp_path / name}"])
+
+
+@pytest.mark.parametrize("index", [0, 1])
+def test_random_scenes_pass_their_gates_and_going_around_costs_more(coarse_cfg, index):
+    """On scenes generated at random (gates off the hands' straight paths), the reported plan
+    passes between both pairs of obstacles, and every converged plan the search found that does
+    not (from the around and straight starts) costs more."""
+    from eyehand_casadi.config import apply_overrides
+    from eyehand_casadi.scenes import random_scenes, scene_overrides
+
+    cfg = apply_overrides(coarse_cfg, scene_overrides(random_scenes(0, 2)[index]))
+    problem, _ = build(cfg, lambda m: None)
+    plan = solve_plan(cfg, problem, lambda m: None)
+    assert plan.result.converged
+    assert all(analyse(solution_arrays(problem, plan.result))["gates_passed"].values())
+    missing = [r.cost for r in plan.search.results
+               if r.converged and not all(analyse(solution_arrays(problem, r))["gates_passed"].values())]
+    assert missing, "the around starts give plans that miss a gate"
+    assert min(missing) > plan.result.cost
