@@ -96,10 +96,9 @@ def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
     """
     m = max(1, int(p.obstacle_substeps))
     total = 0
-    for hand_elem, hand_idx, a_idx, (ea, eb) in zip(
-        layout.ELEMENT_OF_HAND, (layout.HAND1, layout.HAND2), (0, 2), ((3, 4), (5, 6))
-    ):
-        ia, ib = layout.OBSTACLES[ea - 3], layout.OBSTACLES[eb - 3]
+    element_of = dict(zip(layout.OBSTACLES, layout.ELEMENT_OF_OBSTACLE))
+    for hand_elem, a_idx, (_, hand_idx, (ia, ib)) in zip(layout.ELEMENT_OF_HAND, (0, 2), layout.GATES):
+        ea, eb = element_of[ia], element_of[ib]
         b1, b2 = s[ia:ia + 2], s[ib:ib + 2]
         gap = b2 - b1
         e = gap / ca.sqrt(ca.dot(gap, gap))
