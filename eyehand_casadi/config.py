@@ -204,6 +204,8 @@ SCHEMA: dict[str, Any] = {
                                 "a list of at most 20 times in seconds, each in (0, 10]"),
         "refine_max_solves": Field("int", lambda n: 0 <= n <= 10000, "an integer from 0 to 10000"),
         "init": Field("null_str"),
+        "surrogate": Field("bool"),
+        "surrogate_plans": Field("int", lambda n: 1 <= n <= 16, "an integer from 1 to 16"),
         "workers": Field("int", lambda n: 0 <= n <= 1024, "an integer from 0 to 1024 (0: all cores)"),
     },
     "codegen": {
@@ -385,6 +387,9 @@ def _check_scene(cfg: dict):
             if cfg[section][name] > 0:
                 raise ConfigError(f"{key}: a shared offset correlates the belief, so it needs belief full "
                                   f"(belief {cfg['belief']} has no covariances)")
+    if cfg["search"]["surrogate"] and cfg["belief"] != "full":
+        raise ConfigError(f"search.surrogate: the surrogate stands in for the full belief; belief {cfg['belief']} "
+                          "is solved directly (set it false, or belief full)")
     if cfg["horizon"]["N"] * cfg["horizon"]["tau"] > 60:
         raise ConfigError("horizon: N * tau must be at most 60 s, got %.3g s" % (cfg["horizon"]["N"] * cfg["horizon"]["tau"]))
 

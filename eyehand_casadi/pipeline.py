@@ -23,7 +23,7 @@ from .io import write_json_atomic, write_npz_atomic, write_yaml_atomic
 from .model import layout
 from .ocp import COMPILED_FUNCTIONS
 from .problem import EyeHandProblem, build_problem
-from .search import SearchResult, Start, given_start, run_search, starts_summary
+from .search import SearchResult, Start, given_start, run_search, run_surrogate_search, starts_summary
 from .solvers.callbacks import IterationTable, replay
 from .solvers.common import METHODS, NLP_SOLVERS, DDPOptions
 from .solvers.compare import compare_solutions, format_comparison
@@ -40,13 +40,14 @@ def warn(msg: str):
     print(msg, file=sys.stderr, flush=True)
 
 
-def build(cfg: dict, echo=log, warn=warn) -> tuple[EyeHandProblem, BuildInfo]:
+def build(cfg: dict, echo=log, warn=warn, marginal: bool = False) -> tuple[EyeHandProblem, BuildInfo]:
     """The eye-hand problem of a config, with its derivatives compiled (or cached) when enabled;
-    progress through `echo`, compiler warnings through `warn`."""
+    progress through `echo`, compiler warnings through `warn`.  `marginal`: the config's scene with
+    its correlations dropped (problem.build_problem), in the config's (compact) belief."""
     t0 = time.perf_counter()
     params = config_mod.model_parameters(cfg)
     scene = config_mod.scene(cfg)
-    problem = build_problem(params, scene, cfg["horizon"]["N"], cfg["belief"])
+    problem = build_problem(params, scene, cfg["horizon"]["N"], cfg["belief"], marginal)
     model_time = time.perf_counter() - t0
     cg = codegen_options(cfg)
     full = cfg["belief"] == "full"
@@ -260,6 +261,21 @@ class Plan(NamedTuple):
     search: SearchResult | None = None
 
 
+def search_plans(cfg: dict, problem: EyeHandProblem, echo=log, warn=warn, init_U0=None) -> SearchResult:
+    """The config's search with its local solver; for the full belief with `search.surrogate`, on
+    the marginal problem in the isotropic belief first (search.run_surrogate_search)."""
+    sc, name = cfg["search"], cfg["solver"]["name"]
+    solve = local_solver(cfg, problem, name, 0, echo, warn)
+    if not (sc["surrogate"] and cfg["belief"] == "full"):
+        return run_search(problem, sc, solve, sc["workers"], echo, init_U0)
+    stand_in_cfg = {**cfg, "belief": SURROGATE_BELIEF}
+    echo(f"search: on the surrogate (the scene's correlations dropped, belief {SURROGATE_BELIEF}), then "
+         f"its best {sc['surrogate_plans']} plans re-solved in the full belief")
+    stand_in, _ = build(stand_in_cfg, echo, warn, marginal=True)
+    return run_surrogate_search(problem, stand_in, sc, solve, local_solver(stand_in_cfg, stand_in, name, 0, echo, warn),
+                                sc["workers"], echo, init_U0)
+
+
 def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log, warn=warn) -> Plan:
     """Solve with the config's solver, through the gaze-schedule search when enabled.
 
@@ -281,11 +297,15 @@ def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log, warn=warn) -> Plan:
         start = given_start("warm_start", ws["U"])
     elif sc["enabled"]:
         echo(f"search: schedules, hand routes, then the timing of the best {sc['refine_plans']} plans; solver {name}")
-        search = run_search(problem, sc, local_solver(cfg, problem, name, 0, echo, warn), sc["workers"], echo, init_U0)
+        search = search_plans(cfg, problem, echo, warn, init_U0)
         result, start = search.result, search.start
         extra["starts"] = starts_summary(search.starts, search.results)
         extra["best_start"] = {"index": search.best, "name": start.name, "stage": start.stage}
         extra["search_time_s"] = search.wall_time_s
+        if search.surrogate is not None:
+            extra["surrogate"] = {"belief": SURROGATE_BELIEF, "plans": len(search.surrogate.starts),
+                                  "best_cost": search.surrogate.result.cost,
+                                  "time_s": search.surrogate.wall_time_s}
         echo(f"search: {len(search.starts)} plans, best {search.best + 1} ({start.name}), cost {result.cost:.6g}; "
              f"{search.wall_time_s:.1f} s in all")
         if verbose >= 1 and name in METHODS:
@@ -334,6 +354,9 @@ def with_output_dir(cfg: dict, config_path: str | None, suffix: str = "") -> dic
     return out
 
 
+# The surrogate search's belief: the marginal variances of a shared offset are the same for x and y
+# (its blocks are identities), so the isotropic form holds the marginal problem exactly.
+SURROGATE_BELIEF = "isotropic"
 NEAR_OPTIMAL = 0.01  # plans within this fraction of the best cost are reported as near-optimal
 
 

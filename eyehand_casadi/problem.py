@@ -54,25 +54,28 @@ def uncertain_jacobian(p: ModelParameters) -> ca.Function:
     return ca.Function("uncertain_jacobian", [s, a], [J])
 
 
-def _process_noise(p: ModelParameters):
-    """Q for eq. 4: the 14 diagonal entries, or the 14 x 14 matrix when shared offsets correlate it."""
+def _process_noise(p: ModelParameters, marginal: bool = False):
+    """Q for eq. 4: the 14 diagonal entries, or the 14 x 14 matrix when shared offsets correlate it;
+    `marginal`: the diagonal of that matrix (each coordinate's own drift, the correlations dropped)."""
     if p.sigma_gate > 0 or p.sigma_scene > 0:
-        return ca.DM(process_noise_covariance(p))
+        Q = process_noise_covariance(p)
+        return ca.DM(np.diag(Q).copy()) if marginal else ca.DM(Q)
     return ca.DM(process_noise_variances(p))
 
 
-def belief_step(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
+def belief_step(s, P, a, rep: BeliefRepresentation, p: ModelParameters, marginal: bool = False):
     """One step of the nominal-belief EKF: mean by eq. 2/5, covariance by eq. 4.
 
     The mean follows the deterministic dynamics because the maximum-likelihood observation makes
     the innovation vanish; the covariance update does not depend on the observation (EKF).  F_s is
     the Jacobian of the mean dynamics on the 14 uncertain coordinates (the identity here, formed
-    symbolically to keep the update general); W is evaluated at the current mean.
+    symbolically to keep the update general); W is evaluated at the current mean.  `marginal`:
+    shared offsets' drift enters as each coordinate's own (`build_problem`).
     """
     s_next = mean_step(s, a, p)
     F = uncertain_jacobian(p)(s, a)
     W = observation_variances(s, p)
-    P_next = rep.covariance_update(P, F, _process_noise(p), W)
+    P_next = rep.covariance_update(P, F, _process_noise(p, marginal), W)
     return s_next, P_next
 
 
@@ -124,16 +127,24 @@ def full_belief_dynamics(p: ModelParameters, rep: FullBelief, f: ca.Function) ->
     }
 
 
-def build_problem(params: ModelParameters, scene: Scene, N: int, belief: str = "isotropic") -> EyeHandProblem:
+def build_problem(params: ModelParameters, scene: Scene, N: int, belief: str = "isotropic",
+                  marginal: bool = False) -> EyeHandProblem:
     """The eye-hand belief-space problem as CasADi functions f(x, u), l(x, u), lf(x).
 
     For the full belief, f is MX (an LDL^T solve; the NLP differentiates it at the matrix level) with
     closed-form derivatives supplied (`full_belief_dynamics`, what DDP and the generated code use);
     l and lf are SX for every representation.
+
+    `marginal`: the problem with the shared offsets' correlations dropped, each coordinate keeping
+    its marginal prior variance and drift (the diagonals of Sigma_0 and Q), in a compact belief: a
+    cheap stand-in for a correlated scene, which the search uses to rank its starts
+    (`search.surrogate`); not the model of that scene.
     """
     rep = make_representation(belief)
     correlated = scene.correlated or params.sigma_gate > 0 or params.sigma_scene > 0
-    if correlated and rep.name != "full":
+    if marginal and rep.name == "full":
+        raise ValueError("the marginal problem drops the correlations; give it a compact belief")
+    if correlated and rep.name != "full" and not marginal:
         raise ValueError(f"shared offsets correlate the belief; belief {rep.name!r} has no covariances, use 'full'")
     nx = layout.NX_MEAN + rep.size
     x = ca.SX.sym("x", nx)
@@ -146,11 +157,14 @@ def build_problem(params: ModelParameters, scene: Scene, N: int, belief: str = "
                                                                            um, rep, params))], ["x", "u"], ["x_next"])
         supplied = full_belief_dynamics(params, rep, f)
     else:
-        s_next, P_next = belief_step(s, P, u, rep, params)
+        s_next, P_next = belief_step(s, P, u, rep, params, marginal)
         f = ca.Function("belief_step", [x, u], [ca.vertcat(s_next, P_next)], ["x", "u"], ["x_next"])
     l = ca.Function("running_cost", [x, u], [running_cost(s, P, u, rep, params)], ["x", "u"], ["l"])
     lf = ca.Function("terminal_cost", [x], [terminal_cost(s, P, rep, params)], ["x"], ["lf"])
-    prior = rep.pack_covariance(scene.initial_covariance()) if correlated else rep.pack_prior(scene.initial_variances())
+    if correlated and not marginal:
+        prior = rep.pack_covariance(scene.initial_covariance())
+    else:
+        prior = rep.pack_prior(np.diag(scene.initial_covariance()).copy())
     x0 = np.concatenate([scene.initial_mean(), prior])
     names = layout.STATE_NAMES + tuple(f"P{i}" for i in range(rep.size))
     ocp = OptimalControlProblem(

@@ -15,6 +15,10 @@ solver on all cores, and keeps the cheapest converged plan:
    timing is the best one found, not the one a guess put there.
 
 Every plan evaluated is kept, so that what lies within 1% of the best can be reported.
+
+For the full belief, whose local solves cost ~100 times more, `run_surrogate_search` runs the three
+stages on a cheap stand-in (the marginal problem: the correlations dropped) and re-solves its best
+plans, one per order and routes, on the full problem (`search.surrogate`).
 """
 from __future__ import annotations
 
@@ -48,7 +52,7 @@ class Start:
     name: str
     schedule: tuple[tuple[float, str], ...]
     routes: tuple[str, str]
-    stage: str  # plain | schedule | init | route | timing | warm_start
+    stage: str  # plain | schedule | init | route | timing | warm_start | surrogate
     U0: np.ndarray = field(repr=False)
 
     @property
@@ -64,6 +68,7 @@ class SearchResult:
     results: list[SolverResult]
     best: int
     wall_time_s: float
+    surrogate: "SearchResult | None" = None  # the stand-in's own search (run_surrogate_search)
 
     @property
     def result(self) -> SolverResult:
@@ -359,7 +364,34 @@ def run_search(problem: EyeHandProblem, search_cfg: dict, solve: Callable[[np.nd
     return SearchResult(search.starts, search.results, best, time.perf_counter() - t0)
 
 
-def distinct_best(search: Search, n: int) -> list[int]:
+def run_surrogate_search(problem: EyeHandProblem, surrogate: EyeHandProblem, search_cfg: dict,
+                         solve: Callable[[np.ndarray], SolverResult],
+                         surrogate_solve: Callable[[np.ndarray], SolverResult],
+                         workers: int = 0, echo=print, init_U0: np.ndarray | None = None) -> SearchResult:
+    """The three-stage search on `surrogate` (a cheap stand-in with the same controls and horizon),
+    then its `search.surrogate_plans` best converged plans, one per (order, routes), re-solved by
+    `solve` on `problem`, each warm-started from the stand-in plan's controls.
+
+    The returned starts and results are the re-solved ones (the best is the cheapest of those on
+    `problem`); `surrogate` holds the stand-in's whole search.  The stand-in ranks the discrete
+    choices (order, routes, timing); the re-solve then moves fixation places and times continuously
+    to the problem's own optimum.
+    """
+    t0 = time.perf_counter()
+    stand_in = run_search(surrogate, search_cfg, surrogate_solve, workers, echo, init_U0)
+    picks = distinct_best(stand_in, search_cfg["surrogate_plans"]) or [stand_in.best]
+    starts = [replace(stand_in.starts[i], stage="surrogate", U0=np.asarray(stand_in.results[i].U))
+              for i in picks]
+    echo(f"  re-solving the surrogate's {len(starts)} best plans on the problem itself")
+    with StartRunner(solve, workers) as runner:
+        results = runner.solve_all(starts)
+    for i, st, r in zip(picks, starts, results):
+        echo(f"    {st.name:<70s} surrogate {stand_in.results[i].cost:.6g} -> {r.cost:.6g}  {r.status:<12s} "
+             f"{r.iterations:4d} it {r.wall_time_s:6.1f} s")
+    return SearchResult(starts, results, best_index(results), time.perf_counter() - t0, stand_in)
+
+
+def distinct_best(search: Search | SearchResult, n: int) -> list[int]:
     """Indices of the n best converged plans with a gaze schedule, one per (order, routes)."""
     order = sorted(range(len(search.results)), key=lambda i: rank_key(search.results[i]))
     out, kinds = [], set()

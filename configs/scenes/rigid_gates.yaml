@@ -5,7 +5,9 @@
 # Needs the full covariance (belief: full; the compact beliefs have no covariances).
 # Wide gates (obstacles 0.10 apart, as in the paper's figure 1, midpoints as in the default): one fixation
 # between them sees neither obstacle foveally, so where the gaze goes shows what the shared offset is worth.
-# A cheaper grid (tau 0.04 s, N 75: still 3 s) and a smaller search keep a solve at a few tens of seconds.
+# A cheaper grid (tau 0.04 s, N 75: still 3 s), and the search on the surrogate (the same scene with its
+# correlations dropped, ~100x cheaper per solve) whose best plans are re-solved in the full belief, keep a
+# solve at a few tens of seconds on a warm cache (README, correlated uncertainty).
 # Solve: eyehand-solve --config configs/scenes/rigid_gates.yaml
 # Compare with independent obstacles (same variances): python scripts/solve_correlated.py
 belief: full
@@ -23,8 +25,4 @@ scene:
     left: [[0.39, 0.7], [0.49, 0.7]]
     right: [[0.60, 0.4], [0.70, 0.4]]
 search:
-  include_plain: false
-  orders:
-    - [first_gate, second_gate, target]
-  lead_times_s: [1.3, 1.0]
-  target_delays_s: [-0.15]
+  surrogate: true

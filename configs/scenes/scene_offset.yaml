@@ -2,7 +2,9 @@
 # offset relative to the hands, as when the display's registration to the hands is uncertain.  Seeing any
 # element of the scene tells where all the others are (relative to the hands).
 # Half of each scene element's prior variance (the default's 1e-3) is the shared offset.
-# Needs the full covariance (belief: full).  Solve: eyehand-solve --config configs/scenes/scene_offset.yaml
+# Needs the full covariance (belief: full); the search runs on the surrogate (correlations dropped) and
+# re-solves its best plans in full, as in rigid_gates.yaml.
+# Solve: eyehand-solve --config configs/scenes/scene_offset.yaml
 belief: full
 horizon:
   tau: 0.04
@@ -15,8 +17,4 @@ model:
   sigma_c: 7.07e-4
   sigma_scene: 7.07e-4
 search:
-  include_plain: false
-  orders:
-    - [first_gate, second_gate, target]
-  lead_times_s: [1.3, 1.0]
-  target_delays_s: [-0.15]
+  surrogate: true

@@ -127,6 +127,10 @@ search:                      # the outer search for the task's optimum (README, 
   refine_steps_s: [0.32, 0.16, 0.08, 0.04, 0.02]  # stage 3: pattern-search steps of a jump time, coarse to fine
   refine_max_solves: 48      # stage 3: at most this many local solves per plan refined
   init: null                 # a solution.npz (or .npz with controls [N, 6]) added as a start
+  surrogate: false           # belief full: run the three stages on the scene with its correlations dropped (isotropic
+                             # belief, each coordinate's marginal variance; ~100x cheaper solves), then re-solve its best
+                             # plans in the full belief, warm-started (README, correlated uncertainty)
+  surrogate_plans: 3         # how many of the surrogate's best plans (one per order and routes) are re-solved in full
   workers: 0                 # processes; 0: all cores
 
 # codegen: generated C for the derivatives and the DDP iteration, with its defaults and meaning in CodegenOptions
