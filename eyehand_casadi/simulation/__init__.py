@@ -1,0 +1,17 @@
+"""Closed-loop trials: true worlds, real observations, the EKF and a policy (issue 10).
+
+Sits above the solvers and the search, below the pipeline: `worlds` (true worlds and their random
+streams), `engine` (the trial loop in generated code and the policies), `reference` (the same loop
+in plain numpy, the oracle).
+"""
+from __future__ import annotations
+
+from .engine import (NEES_DOF, POLICIES, TrialBatch, TrialPlan, as_plan, default_solver_factory,
+                     horizon_problem, nees_band, reference_trials, simulate_trials)
+from .worlds import TrialWorlds, prior_covariance, sample_worlds, zero_noise_worlds
+
+__all__ = [
+    "NEES_DOF", "POLICIES", "TrialBatch", "TrialPlan", "TrialWorlds", "as_plan", "default_solver_factory",
+    "horizon_problem", "nees_band", "prior_covariance", "reference_trials", "sample_worlds", "simulate_trials",
+    "zero_noise_worlds",
+]
