@@ -7,6 +7,8 @@ derivative floor; the whole search; DDP's scaling in N for each belief represent
                             [--scaling-N 75 150 300 600] [--scaling-beliefs isotropic diagonal full]
                             [--full-iterations 10] [--full-codegen] [--measure-full-compile]
                             [--fresh-cache] [--cache-dir DIR] [--start best|INDEX] [--skip-nlp]
+                            [--closed-loop-trials 1000] [--closed-loop-workers 2] [--replan-trials 100]
+                            [--replan-every 5] [--closed-loop-full-trials 100] [--skip-closed-loop]
 
 What is measured (all wall times; medians over repeats, the samples are in the JSON):
 
@@ -36,10 +38,21 @@ What is measured (all wall times; medians over repeats, the samples are in the J
   (codegen.compile_full, which only the numpy reference and the floor use).
   --measure-full-compile builds the full belief's compiled DDP iteration once (N = 150) in a fresh
   cache and reports the time and the size of the generated C.
+* closed loop (issue 10; `eyehand_casadi.simulation`): the DDP plan from the best start executed in
+  --closed-loop-trials sampled worlds (seed = the config's) by the `feedback` policy, in generated
+  code on --closed-loop-workers threads and on one, against the plain numpy loop of the same trials
+  (`reference_trials`) in the same run: wall times (engine built beforehand: its one-off compile /
+  load is reported apart), time per trial step, the ratio numpy / generated, and the largest
+  difference of their beliefs; --replan-trials trials of `replan` every --replan-every steps
+  (DDP with the config's solver options, forked workers; solvers per horizon built beforehand):
+  wall time, solves, iterations and time per solve; --closed-loop-full-trials trials of the
+  feedback loop in the full belief representation (the same controls rolled out in it, the
+  gains on the mean), generated and numpy.
 * peak memory (max RSS) of this process and of its children (the search's workers).
 
 --quick (for CI): N = 20 at the config's tau (so the compiled code is shared with the tests),
-one repeat, scaling over N = 10, 20 at fixed tau for the isotropic belief only, NLP max_iter 100.
+one repeat, scaling over N = 10, 20 at fixed tau for the isotropic belief only, NLP max_iter 100,
+closed loop 40 trials, replan 2 trials, no full-belief trials.
 
 Prints a table and writes every figure to --json FILE.  The machine's load matters: the numbers
 are medians of repeats and the JSON records the load average.
@@ -64,7 +77,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from eyehand_casadi import config as config_mod  # noqa: E402
 from eyehand_casadi.pipeline import build, codegen_options, ddp_backend, ddp_options, nlp_solver  # noqa: E402
+from eyehand_casadi.problem import build_problem  # noqa: E402
 from eyehand_casadi.search import build_starts, run_search  # noqa: E402
+from eyehand_casadi.simulation import (TrialPlan, as_plan, default_solver_factory, reference_trials,  # noqa: E402
+                                       sample_worlds)
+from eyehand_casadi.simulation.engine import TrialEngine  # noqa: E402
 from eyehand_casadi.solvers.ddp import DDPSolver  # noqa: E402
 
 TARGETS = {
@@ -74,6 +91,8 @@ TARGETS = {
     "search_total_s": ("<=", 5.0),
     "full_per_iteration_s": ("<=", 1.0),        # belief full, N = 150 (from the scaling rows)
     "full_iteration_compile_s": ("<=", 60.0),   # --measure-full-compile
+    "closed_loop_feedback_s": ("<=", 1.0),      # --closed-loop-trials (1000) x N steps, feedback policy
+    "closed_loop_replan_s": ("<=", 60.0),       # --replan-trials (100), replan every --replan-every (5) steps
 }
 
 
@@ -332,6 +351,81 @@ def measure_full_compile(args) -> dict:
                 "library_bytes": Path(it.build_info["library"]).stat().st_size}
 
 
+def timed(fn, repeats: int) -> tuple[float, list, object]:
+    """(median seconds, samples, last result) of fn() over `repeats` calls."""
+    samples, out = [], None
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        out = fn()
+        samples.append(time.perf_counter() - t0)
+    return median(samples), samples, out
+
+
+def closed_loop_feedback(problem, codegen, plan, trials: int, workers: int, seed: int, repeats: int) -> dict:
+    """The feedback policy in generated code (workers threads and one) and in numpy, same worlds."""
+    worlds = sample_worlds(problem, trials, seed)
+    steps = trials * problem.N
+    out = {"trials": trials, "N": problem.N, "workers": workers, "nx": problem.ocp.nx}
+    for name, w in (("generated", workers), ("generated_1", 1)):
+        t0 = time.perf_counter()
+        engine = TrialEngine(problem, codegen, workers=w)
+        engine.prepare("feedback")
+        out[f"{name}_build_s"] = time.perf_counter() - t0
+        out[f"{name}_s"], out[f"{name}_samples_s"], batch = timed(lambda: engine.run(plan, "feedback", worlds), repeats)
+        out[f"{name}_per_trial_step_us"] = 1e6 * out[f"{name}_s"] / steps
+    out["numpy_s"], out["numpy_samples_s"], ref = timed(
+        lambda: reference_trials(problem, plan, "feedback", worlds), max(1, min(repeats, 3)))
+    out["numpy_per_trial_step_us"] = 1e6 * out["numpy_s"] / steps
+    out["numpy_over_generated"] = out["numpy_s"] / out["generated_s"]
+    out["numpy_over_generated_1"] = out["numpy_s"] / out["generated_1_s"]
+    out["max_abs_difference"] = float(np.max(np.abs(batch.beliefs - ref.beliefs)))
+    out["mean_nees"] = float(np.mean(batch.nees))
+    return out
+
+
+def closed_loop(args, cfg: dict, problem, result) -> dict:
+    """The closed-loop section (module docstring): feedback, replan, the full belief."""
+    codegen = codegen_options(cfg)
+    plan = as_plan(result)
+    seed, workers = cfg["seed"], args.closed_loop_workers
+    out = {"feedback": closed_loop_feedback(problem, codegen, plan, args.closed_loop_trials, workers, seed,
+                                            args.repeats)}
+    fb = out["feedback"]
+    print(f"closed loop, feedback: {fb['trials']} trials x {fb['N']} steps: generated {fb['generated_s']:.3f} s "
+          f"({workers} threads), {fb['generated_1_s']:.3f} s (1), numpy {fb['numpy_s']:.3f} s", flush=True)
+    if args.replan_trials:
+        worlds = sample_worlds(problem, args.replan_trials, seed)
+        factory = default_solver_factory(codegen, ddp_options(cfg))
+        t0 = time.perf_counter()
+        engine = TrialEngine(problem, codegen, workers=workers, solver_factory=factory)
+        engine.prepare("replan", args.replan_every)
+        build_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        batch = engine.run(plan, "replan", worlds, replan_every=args.replan_every)
+        wall = time.perf_counter() - t0
+        info = batch.info
+        solves = max(1, info["replan_solves"])
+        out["replan"] = {"trials": args.replan_trials, "every": args.replan_every, "workers": workers,
+                         "build_s": build_s, "wall_s": wall, "solves": info["replan_solves"],
+                         "status": info["replan_status"], "iterations_per_solve": info["replan_iterations"] / solves,
+                         "per_solve_s": info["replan_solve_time_s"] / solves}
+        r = out["replan"]
+        print(f"closed loop, replan every {r['every']}: {r['trials']} trials {wall:.2f} s on {workers} workers "
+              f"({r['solves']} solves, {r['iterations_per_solve']:.1f} iterations and "
+              f"{1e3 * r['per_solve_s']:.1f} ms each)", flush=True)
+    if args.closed_loop_full_trials:
+        full = build_problem(problem.params, problem.scene, problem.N, "full")
+        X, _ = full.ocp.rollout(plan.U)
+        K = np.zeros((full.N, full.ocp.nu, full.ocp.nx))
+        K[:, :, :17] = plan.K[:, :, :17]
+        out["full"] = closed_loop_feedback(full, codegen, TrialPlan(plan.U, X, K), args.closed_loop_full_trials,
+                                           workers, seed, 1)
+        f = out["full"]
+        print(f"closed loop, full belief: {f['trials']} trials: generated {f['generated_s']:.3f} s, numpy "
+              f"{f['numpy_s']:.3f} s (build {f['generated_build_s']:.1f} s)", flush=True)
+    return out
+
+
 # ------------------------------------------------------------------------------------------------
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -351,6 +445,12 @@ def main(argv=None) -> int:
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--start", default="best")
     ap.add_argument("--skip-nlp", action="store_true")
+    ap.add_argument("--closed-loop-trials", type=int, default=1000)
+    ap.add_argument("--closed-loop-workers", type=int, default=2)
+    ap.add_argument("--replan-trials", type=int, default=100)
+    ap.add_argument("--replan-every", type=int, default=5)
+    ap.add_argument("--closed-loop-full-trials", type=int, default=100)
+    ap.add_argument("--skip-closed-loop", action="store_true")
     args = ap.parse_args(argv)
 
     t_all = time.perf_counter()
@@ -366,6 +466,9 @@ def main(argv=None) -> int:
         args.search_repeats = 1
         args.scaling_N = [10, 20]
         args.scaling_beliefs = ["isotropic"]
+        args.closed_loop_trials = 40
+        args.replan_trials = 2
+        args.closed_loop_full_trials = 0
     report: dict = {"settings": {k: v for k, v in vars(args).items()}, "machine": {
         "cpu_count": os.cpu_count(), "load_average_start": list(os.getloadavg())}, "source": source_state()}
 
@@ -473,6 +576,8 @@ def main(argv=None) -> int:
         report["scaling"] = {"rows": [], "exponents": {}, "tau_scaled": True, "horizon_s": None}
     if args.measure_full_compile:
         report["full_compile"] = measure_full_compile(args)
+    if not args.skip_closed_loop:
+        report["closed_loop"] = closed_loop(args, cfg, problem, ddp_res)
 
     # --- targets, memory ----------------------------------------------------------------------------------
     values = {"ddp_per_iteration_over_floor": fl["ddp_per_iteration_over_floor"],
@@ -481,12 +586,14 @@ def main(argv=None) -> int:
               "search_total_s": report["search"]["total_s"],
               "full_per_iteration_s": next((r["per_iteration_s"] for r in report["scaling"]["rows"]
                                             if r["belief"] == "full" and r["N"] == 150), None),
-              "full_iteration_compile_s": report.get("full_compile", {}).get("build_s")}
+              "full_iteration_compile_s": report.get("full_compile", {}).get("build_s"),
+              "closed_loop_feedback_s": report.get("closed_loop", {}).get("feedback", {}).get("generated_s"),
+              "closed_loop_replan_s": report.get("closed_loop", {}).get("replan", {}).get("wall_s")}
     report["targets"] = {}
     for key, (op, target) in TARGETS.items():
         v = values[key]
-        if v is None and key.startswith("full_"):
-            continue  # the full belief was not in this run's scaling / --measure-full-compile
+        if v is None and key.startswith(("full_", "closed_loop_")):
+            continue  # not in this run (scaling without full, no --measure-full-compile, --skip-closed-loop)
         met = None if v is None else (v <= target if op == "<=" else v >= target)
         report["targets"][key] = {"value": v, "target": f"{op} {target:g}", "met": met}
     report["peak_memory"] = peak_memory_mb()
@@ -513,6 +620,24 @@ def _jsonable(o):
     if isinstance(o, (str, int, bool)) or o is None:
         return o
     return str(o)
+
+
+def print_closed_loop(cl: dict, f):
+    print("closed loop (feedback policy; engine built beforehand):")
+    print(f"{'belief':>10} {'trials':>6} {'N':>4} {'generated [s]':>14} {'1 thread [s]':>13} {'numpy [s]':>10} "
+          f"{'us/step':>8} {'numpy/gen':>10} {'numpy/1 thr':>11} {'max diff':>9} {'build [s]':>10}")
+    for name, fb in (("isotropic" if cl["feedback"]["nx"] == 24 else "plan", cl["feedback"]), ("full", cl.get("full"))):
+        if fb is None:
+            continue
+        print(f"{name:>10} {fb['trials']:6d} {fb['N']:4d} {fb['generated_s']:14.3f} {fb['generated_1_s']:13.3f} "
+              f"{fb['numpy_s']:10.3f} {fb['generated_per_trial_step_us']:8.2f} {fb['numpy_over_generated']:10.1f} "
+              f"{fb['numpy_over_generated_1']:11.1f} {fb['max_abs_difference']:9.1e} {fb['generated_build_s']:10.2f}")
+    rp = cl.get("replan")
+    if rp:
+        print(f"replan every {rp['every']} steps: {rp['trials']} trials in {rp['wall_s']:.2f} s on {rp['workers']} "
+              f"workers ({rp['solves']} DDP solves, {rp['iterations_per_solve']:.1f} iterations and "
+              f"{1e3 * rp['per_solve_s']:.1f} ms per solve; statuses {rp['status']}; solvers built in "
+              f"{rp['build_s']:.1f} s beforehand)")
 
 
 def print_report(r: dict):
@@ -564,6 +689,8 @@ def print_report(r: dict):
         fc = r["full_compile"]
         print(f"full belief compiled DDP iteration: {f(fc['build_s'], '{:.1f}')} s to generate and compile at "
               f"{fc['flags']} ({f(fc.get('c_bytes') and fc['c_bytes'] / 1e6, '{:.1f}')} MB of C)")
+    if "closed_loop" in r:
+        print_closed_loop(r["closed_loop"], f)
     print("targets:")
     for k, t in r["targets"].items():
         print(f"  {k:30s} {f(t['value'], '{:.3g}'):>10} (target {t['target']}): "

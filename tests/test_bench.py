@@ -24,7 +24,7 @@ def test_quick_benchmark_writes_every_field(bench, cache_dir, tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert bench.main(["--quick", "--cache-dir", str(cache_dir), "--json", str(out)]) == 0
     text = capsys.readouterr().out
-    for word in ("ddp", "ilqr", "ipopt", "fatrop", "floor", "search", "scaling", "targets", "peak memory"):
+    for word in ("ddp", "ilqr", "ipopt", "fatrop", "floor", "search", "scaling", "targets", "peak memory", "closed loop", "replan every"):
         assert word in text
     r = json.loads(out.read_text())  # valid JSON (no NaN: allow_nan=False when written)
 
@@ -75,7 +75,17 @@ def test_quick_benchmark_writes_every_field(bench, cache_dir, tmp_path, capsys):
         number(row["per_iteration_s"])
         number(row["total_s"])
     number(r["scaling"]["exponents"]["isotropic"]["per_iteration"], positive=False)
-    assert set(r["targets"]) == {"ddp_per_iteration_over_floor", "ipopt_over_ddp", "fatrop_over_ddp", "search_total_s"}
+    assert set(r["targets"]) == {"ddp_per_iteration_over_floor", "ipopt_over_ddp", "fatrop_over_ddp", "search_total_s",
+                                 "closed_loop_feedback_s", "closed_loop_replan_s"}
+    fb = r["closed_loop"]["feedback"]
+    assert fb["trials"] == 40 and fb["N"] == 20
+    for key in ("generated_s", "generated_1_s", "numpy_s", "numpy_over_generated", "generated_per_trial_step_us"):
+        number(fb[key])
+    assert fb["numpy_over_generated"] == pytest.approx(fb["numpy_s"] / fb["generated_s"], rel=1e-12)
+    assert fb["max_abs_difference"] < 1e-10  # the generated loop and the numpy loop ran the same trials
+    rp = r["closed_loop"]["replan"]
+    assert rp["trials"] == 2 and rp["solves"] == 2 * 3  # replans at steps 5, 10, 15 of N = 20
+    assert r["targets"]["closed_loop_replan_s"]["value"] == rp["wall_s"]
     for t in r["targets"].values():
         number(t["value"])
         assert isinstance(t["met"], bool) and t["target"]

@@ -6,8 +6,9 @@ process noise, the 14 uncertain coordinates are observed after the step with noi
 the TRUE state, and the EKF predicts (eq. 2, 5) and updates with the innovation, W at the ESTIMATED
 mean (eq. 3, 4), the covariance in the problem's belief representation.  The control is
 u = U_k + K_k (b - B_k) with b = [estimated mean, covariance parameters].  The step is `mapaccum`ed
-over a segment of n steps (`trial_segment`), compiled once (codegen's cache), and mapped over the
-trials of a call, split over `workers` threads inside the generated map.
+over n steps and mapped over a block of trials (`trial_block`), compiled once (codegen's cache);
+`SegmentRunner` calls it block by block, `workers` blocks at a time on threads of a CasADi
+"thread" map.  NEES is computed in the same generated code.
 
 Policies:
 - `open_loop`: U replayed (K = 0);
@@ -34,11 +35,16 @@ Signatures:
     default_solver_factory(codegen=CodegenOptions(), options=None) -> (OptimalControlProblem -> DDPSolver)
     horizon_problem(problem, N_remaining, x0) -> OptimalControlProblem
 
+A TrialEngine is built once per problem (its compiled blocks and replanning solvers) and run many
+times; `simulate_trials` builds one per call.
 `solver_factory(ocp)` returns an object whose `solve(U0, X0)` gives a SolverResult (U, X, status,
 info["gains"]); one is built per remaining horizon and reused for every trial (its ocp.x0 is set to
 the trial's belief before each solve).  `executor`: an object with `map(fn, items) -> list` (order
 kept); None: threads in the generated map (open_loop, feedback) or forked local processes
-(replan).  The results do not depend on workers, chunk or executor (tested).
+(replan, `ForkedProcesses`); `chunk`: trials per executor item.  The functions handed to `map`
+are closures over the engine (fine for forked processes; an executor that pickles its functions,
+e.g. dask, cannot take them yet).  The results do not depend on workers, chunk, block or executor
+(tested).
 """
 from __future__ import annotations
 
@@ -515,8 +521,8 @@ class TrialEngine:
         for n in {min(replan_every, N), N % replan_every}:
             if n:
                 self.serial_runner.compiled(n, False)
-        if replan_every < N:
-            self.replanner.solver(N - replan_every)
+        for t0 in range(replan_every, N, replan_every):  # one solver per remaining horizon, inherited by forks
+            self.replanner.solver(N - t0)
 
     def run(self, plan, policy: str, worlds: TrialWorlds, *, replan_every: int = 5, chunk: int | None = None,
             executor=None) -> TrialBatch:
