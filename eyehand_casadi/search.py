@@ -200,11 +200,17 @@ def _worker(solve, jobs, results):
         try:
             results.put((i, _timed_solve(solve, U0), None))
         except Exception as e:  # sent back and raised in the parent
-            try:
-                pickle.dumps(e)
-            except Exception:
-                e = RuntimeError(f"{type(e).__name__}: {e}")
-            results.put((i, None, e))
+            results.put((i, None, sendable(e)))
+
+
+def sendable(e: Exception) -> Exception:
+    """e itself if it pickles (to be sent from a worker process and raised in the parent), else a
+    RuntimeError with its type and message."""
+    try:
+        pickle.dumps(e)
+        return e
+    except Exception:
+        return RuntimeError(f"{type(e).__name__}: {e}")
 
 
 class StartRunner:

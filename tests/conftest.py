@@ -1,3 +1,4 @@
+import copy
 import os
 
 import matplotlib
@@ -17,6 +18,17 @@ def default_cfg():
     from eyehand_casadi.config import load_config
 
     return load_config(None)
+
+
+@pytest.fixture(scope="session")
+def coarse_cfg(default_cfg, cache_dir):
+    """The default problem on a coarser grid (tau = 0.04 s, N = 75: still 3 s), to keep CI short; a
+    fresh copy per test module is not needed: its users only read it."""
+    cfg = copy.deepcopy(default_cfg)
+    cfg["horizon"].update(tau=0.04, N=75)
+    cfg["codegen"]["cache_dir"] = str(cache_dir)
+    cfg["solver"]["verbose"] = 0
+    return cfg
 
 
 @pytest.fixture(autouse=True)

@@ -11,16 +11,6 @@ from eyehand_casadi.search import build_starts, gate_crossing_times, route_start
 
 
 @pytest.fixture(scope="module")
-def coarse_cfg(default_cfg, cache_dir):
-    # The default problem on a coarser grid (tau = 0.04 s, N = 75: still 3 s), to keep CI short.
-    cfg = copy.deepcopy(default_cfg)
-    cfg["horizon"].update(tau=0.04, N=75)
-    cfg["codegen"]["cache_dir"] = str(cache_dir)
-    cfg["solver"]["verbose"] = 0
-    return cfg
-
-
-@pytest.fixture(scope="module")
 def solved(coarse_cfg):
     problem, _ = build(coarse_cfg, lambda m: None)
     return problem, solve_plan(coarse_cfg, problem, lambda m: None)

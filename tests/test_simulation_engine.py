@@ -2,13 +2,11 @@
 reference, the plan reproduced without noise, the EKF's consistency, reproducibility across
 workers and chunks, and bad input.
 
-The problem is the default on a coarse grid (tau = 0.04 s, N = 75, as tests/test_search.py, so the
-compiled derivative library is shared), planned by one DDP solve from a plain (still-gaze) start
+The problem is the default on a coarse grid (conftest's coarse_cfg: tau = 0.04 s, N = 75, as
+tests/test_search.py uses, so the compiled derivative library is shared), planned by one DDP solve from a plain (still-gaze) start
 and from the first saccadic start of the search.
 """
 from __future__ import annotations
-
-import copy
 
 import numpy as np
 import pytest
@@ -22,15 +20,6 @@ from eyehand_casadi.simulation import (TrialPlan, as_plan, nees_band, reference_
                                        simulate_trials, zero_noise_worlds)
 from eyehand_casadi.simulation.engine import TrialEngine, trial_step
 from eyehand_casadi.simulation.reference import NumpyTrialModel
-
-
-@pytest.fixture(scope="module")
-def coarse_cfg(default_cfg, cache_dir):
-    cfg = copy.deepcopy(default_cfg)
-    cfg["horizon"].update(tau=0.04, N=75)
-    cfg["codegen"]["cache_dir"] = str(cache_dir)
-    cfg["solver"]["verbose"] = 0
-    return cfg
 
 
 @pytest.fixture(scope="module")

@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
-import pickle
 import queue
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -66,6 +65,7 @@ from ..model.dynamics import mean_step
 from ..model.observation import observation_variances
 from ..ocp import OptimalControlProblem, batched_functions
 from ..problem import EyeHandProblem, belief_step
+from ..search import sendable
 from ..solvers.common import DDPOptions
 from ..solvers.ddp import DDPSolver
 from .reference import NumpyTrialModel, numpy_segment, process_noise_root
@@ -420,11 +420,7 @@ def _fork_worker(fn, jobs, results):
         try:
             results.put((i, fn(item), None))
         except Exception as e:  # sent back and raised in the parent
-            try:
-                pickle.dumps(e)
-            except Exception:
-                e = RuntimeError(f"{type(e).__name__}: {e}")
-            results.put((i, None, e))
+            results.put((i, None, sendable(e)))
 
 
 class ForkedProcesses:
