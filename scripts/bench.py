@@ -79,7 +79,7 @@ from eyehand_casadi import config as config_mod  # noqa: E402
 from eyehand_casadi.pipeline import build, codegen_options, ddp_backend, ddp_options, nlp_solver  # noqa: E402
 from eyehand_casadi.problem import build_problem  # noqa: E402
 from eyehand_casadi.search import build_starts, run_search  # noqa: E402
-from eyehand_casadi.simulation import (TrialPlan, as_plan, default_solver_factory, reference_trials,  # noqa: E402
+from eyehand_casadi.simulation import (as_plan, default_solver_factory, mean_plan, reference_trials,  # noqa: E402
                                        sample_worlds)
 from eyehand_casadi.simulation.engine import TrialEngine  # noqa: E402
 from eyehand_casadi.solvers.ddp import DDPSolver  # noqa: E402
@@ -415,11 +415,8 @@ def closed_loop(args, cfg: dict, problem, result) -> dict:
               f"{1e3 * r['per_solve_s']:.1f} ms each)", flush=True)
     if args.closed_loop_full_trials:
         full = build_problem(problem.params, problem.scene, problem.N, "full")
-        X, _ = full.ocp.rollout(plan.U)
-        K = np.zeros((full.N, full.ocp.nu, full.ocp.nx))
-        K[:, :, :17] = plan.K[:, :, :17]
-        out["full"] = closed_loop_feedback(full, codegen, TrialPlan(plan.U, X, K), args.closed_loop_full_trials,
-                                           workers, seed, 1)
+        out["full"] = closed_loop_feedback(full, codegen, mean_plan(full, plan.U, plan.K[:, :, :17]),
+                                           args.closed_loop_full_trials, workers, seed, 1)
         f = out["full"]
         print(f"closed loop, full belief: {f['trials']} trials: generated {f['generated_s']:.3f} s, numpy "
               f"{f['numpy_s']:.3f} s (build {f['generated_build_s']:.1f} s)", flush=True)

@@ -16,7 +16,7 @@ from eyehand_casadi.codegen import CodegenOptions
 from eyehand_casadi.pipeline import build, ddp_solver
 from eyehand_casadi.problem import build_problem
 from eyehand_casadi.search import build_starts
-from eyehand_casadi.simulation import (TrialPlan, as_plan, nees_band, reference_trials, sample_worlds,
+from eyehand_casadi.simulation import (TrialPlan, as_plan, mean_plan, nees_band, reference_trials, sample_worlds,
                                        simulate_trials, zero_noise_worlds)
 from eyehand_casadi.simulation.engine import TrialEngine, trial_step
 from eyehand_casadi.simulation.reference import NumpyTrialModel
@@ -42,10 +42,9 @@ def other_belief(coarse_cfg, plan: TrialPlan, belief: str):
     it, with the isotropic gains on the mean (any gains do for these tests)."""
     problem = build_problem(config_mod.model_parameters(coarse_cfg), config_mod.scene(coarse_cfg),
                             coarse_cfg["horizon"]["N"], belief)
-    X, _ = problem.ocp.rollout(plan.U)
-    K = np.zeros((problem.N, 6, problem.ocp.nx))
-    K[:, :, :17] = plan.K[:, :, :17]
-    return problem, TrialPlan(plan.U, X, K)
+    lifted = mean_plan(problem, plan.U, plan.K[:, :, :17])
+    assert_close(lifted.X[:, :17], plan.X[:, :17])  # the same mean trajectory in either representation
+    return problem, lifted
 
 
 def assert_close(a, b, tol=1e-10):

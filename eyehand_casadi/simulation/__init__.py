@@ -7,11 +7,11 @@ in plain numpy, the oracle).
 from __future__ import annotations
 
 from .engine import (NEES_DOF, POLICIES, TrialBatch, TrialPlan, as_plan, default_solver_factory,
-                     horizon_problem, nees_band, reference_trials, simulate_trials)
+                     horizon_problem, mean_plan, nees_band, reference_trials, simulate_trials)
 from .worlds import TrialWorlds, prior_covariance, sample_worlds, zero_noise_worlds
 
 __all__ = [
     "NEES_DOF", "POLICIES", "TrialBatch", "TrialPlan", "TrialWorlds", "as_plan", "default_solver_factory",
-    "horizon_problem", "nees_band", "prior_covariance", "reference_trials", "sample_worlds", "simulate_trials",
+    "horizon_problem", "mean_plan", "nees_band", "prior_covariance", "reference_trials", "sample_worlds", "simulate_trials",
     "zero_noise_worlds",
 ]

@@ -29,7 +29,9 @@ Signatures:
                     chunk=None, executor=None, codegen=CodegenOptions()) -> TrialBatch
     reference_trials(problem, plan, policy, worlds, *, replan_every=5, solver_factory=None,
                      observation_noise_at="true") -> TrialBatch
-    TrialEngine(problem, codegen=CodegenOptions(), workers=1, solver_factory=None, block=50)
+    mean_plan(problem, U (N, 6), K_mean (N, 6, 17) | None) -> TrialPlan   # e.g. a certainty-equivalent plan
+    TrialEngine(problem, codegen=CodegenOptions(), workers=1, solver_factory=None, block=50, log=None,
+                replanner=None)
         .run(plan, policy, worlds, *, replan_every=5, chunk=None, executor=None) -> TrialBatch
     nees_band(trials, dof=14, level=0.95) -> (lo, hi) of the trial-average NEES at one time
     default_solver_factory(codegen=CodegenOptions(), options=None) -> (OptimalControlProblem -> DDPSolver)
@@ -126,6 +128,19 @@ def as_plan(plan) -> TrialPlan:
         return TrialPlan(np.asarray(plan.U, float), np.asarray(plan.X, float),
                          None if gains is None else np.asarray(gains, float))
     raise ValueError("plan: expected a TrialPlan, a solution.npz mapping or a SolverResult")
+
+
+def mean_plan(problem: EyeHandProblem, U: np.ndarray, K_mean: np.ndarray | None = None) -> TrialPlan:
+    """A plan of controls U (N, 6) (e.g. a certainty-equivalent plan on the 17 means) in the
+    problem's belief coordinates: X the nominal belief rollout of U (eq. 2, 4, 5), K the gains on
+    the mean K_mean (N, 6, 17) and zero on the covariance parameters (None: no gains)."""
+    U = np.asarray(U, float)
+    X, _ = problem.ocp.rollout(U)
+    if K_mean is None:
+        return TrialPlan(U, X, None)
+    K = np.zeros((problem.N, problem.ocp.nu, problem.ocp.nx))
+    K[:, :, :layout.NX_MEAN] = np.asarray(K_mean, float)
+    return TrialPlan(U, X, K)
 
 
 def _check_shape(name: str, a: np.ndarray, shape: tuple):
@@ -342,7 +357,11 @@ def _full_horizon(problem: EyeHandProblem, plan: TrialPlan, worlds: TrialWorlds,
 
 class Replanner:
     """Solves each trial's remaining-horizon problem from its belief, one solver per horizon
-    (built on first use with `solver_factory`, then reused for every trial and replan)."""
+    (built on first use with `solver_factory`, then reused for every trial and replan).
+
+    A planner in other coordinates (e.g. a certainty-equivalent one on the mean only) subclasses it:
+    `solver(N_remaining)` and `solve(b, U0, X0, old) -> (TrialPlan, stats)` with the plan in the
+    engine problem's belief coordinates; `TrialEngine(..., replanner=...)` takes it."""
 
     def __init__(self, problem: EyeHandProblem, solver_factory):
         self.problem, self.factory = problem, solver_factory
@@ -498,15 +517,16 @@ class TrialEngine:
 
     workers: threads of the generated map (open_loop, feedback) or forked processes (replan);
     solver_factory: ocp -> solver for `replan` (default `default_solver_factory(codegen)`);
+    replanner: a `Replanner` to use instead (then solver_factory is not used);
     block: trials per generated call."""
 
     def __init__(self, problem: EyeHandProblem, codegen: CodegenOptions = CodegenOptions(), workers: int = 1,
-                 solver_factory=None, block: int = BLOCK_TRIALS, log=None):
+                 solver_factory=None, block: int = BLOCK_TRIALS, log=None, replanner: Replanner | None = None):
         self.problem, self.codegen = problem, codegen
         self.workers = _check_int("workers", workers)
         self.runner = SegmentRunner(problem, codegen, self.workers, _check_int("block", block), log)
         self.serial_runner = self.runner if self.workers == 1 else SegmentRunner(problem, codegen, 1, block, log)
-        self.replanner = Replanner(problem, solver_factory or default_solver_factory(codegen))
+        self.replanner = replanner or Replanner(problem, solver_factory or default_solver_factory(codegen))
 
     def prepare(self, policy: str, replan_every: int = 5):
         """Build (or load) what `policy` needs: done by `run` on first use, and before forking."""
