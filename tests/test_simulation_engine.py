@@ -18,7 +18,7 @@ from eyehand_casadi.problem import build_problem
 from eyehand_casadi.search import build_starts
 from eyehand_casadi.simulation import (TrialPlan, as_plan, mean_plan, nees_band, reference_trials, sample_worlds,
                                        simulate_trials, zero_noise_worlds)
-from eyehand_casadi.simulation.engine import TrialEngine, trial_step
+from eyehand_casadi.simulation.engine import ForkedProcesses, TrialEngine, trial_step
 from eyehand_casadi.simulation.reference import NumpyTrialModel
 
 
@@ -167,8 +167,10 @@ def test_results_do_not_depend_on_workers_chunks_or_blocks(setup):
     problem, codegen, _, plan = setup
     worlds = sample_worlds(problem, 70, seed=4)
     base = TrialEngine(problem, codegen, workers=1).run(plan, "feedback", worlds)
-    for workers, chunk, block in ((2, None, 50), (1, 23, 50), (2, 9, 7)):
-        other = TrialEngine(problem, codegen, workers=workers, block=block).run(plan, "feedback", worlds, chunk=chunk)
+    for workers, chunk, block, executor in ((2, None, 50, None), (1, 23, 50, None), (2, 9, 7, None),
+                                            (1, 30, 50, ForkedProcesses(2))):
+        other = TrialEngine(problem, codegen, workers=workers, block=block).run(plan, "feedback", worlds, chunk=chunk,
+                                                                               executor=executor)
         for name in ("true_states", "beliefs", "controls", "nees"):
             assert np.array_equal(getattr(other, name), getattr(base, name)), (workers, chunk, block, name)
 
@@ -180,6 +182,9 @@ def test_trial_i_depends_only_on_seed_and_i(setup):
         assert np.array_equal(getattr(a, name)[:3], getattr(b, name))
     assert not np.array_equal(sample_worlds(problem, 3, seed=10).process, b.process)
     assert not np.array_equal(a.process[0], a.process[1])
+    again = np.random.default_rng(a.seeds[4])  # trial 4's stream, drawn again from its SeedSequence
+    again.standard_normal(14)
+    assert np.array_equal(again.standard_normal(a.process[4].shape), a.process[4])
 
 
 def test_world_overrides_scale_the_prior_and_fix_the_scene(setup):

@@ -7,7 +7,8 @@ the same streams, and so that no result depends on how trials are split over wor
 
 Signatures:
 
-    TrialWorlds(x0_true (T, 17), process (T, N, 14), observation (T, N, 14), seed, trial_index (T,))
+    TrialWorlds(x0_true (T, 17), process (T, N, 14), observation (T, N, 14), seed, trial_index (T,));
+        .seeds (each trial's SeedSequence), .subset(index), .trials, .N
     sample_worlds(problem, trials, seed, world=None) -> TrialWorlds
     zero_noise_worlds(problem, trials) -> TrialWorlds
     prior_covariance(problem) -> (14, 14)
@@ -56,6 +57,13 @@ class TrialWorlds:
     @property
     def N(self) -> int:
         return int(self.process.shape[1])
+
+    @property
+    def seeds(self) -> list[np.random.SeedSequence] | None:
+        """Each trial's SeedSequence(seed, spawn_key=(i,)), None without random draws."""
+        if self.seed is None:
+            return None
+        return [np.random.SeedSequence(self.seed, spawn_key=(int(i),)) for i in self.trial_index]
 
     def subset(self, index) -> TrialWorlds:
         """The worlds of some trials (a slice or index array), e.g. one chunk."""
