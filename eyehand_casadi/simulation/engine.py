@@ -7,8 +7,8 @@ the TRUE state, and the EKF predicts (eq. 2, 5) and updates with the innovation,
 mean (eq. 3, 4), the covariance in the problem's belief representation.  The control is
 u = U_k + K_k (b - B_k) with b = [estimated mean, covariance parameters].  The step is `mapaccum`ed
 over n steps and mapped over a block of trials (`trial_block`), compiled once (codegen's cache);
-`SegmentRunner` calls it block by block, `workers` blocks at a time on threads of a CasADi
-"thread" map.  NEES is computed in the same generated code.
+`SegmentRunner` calls it block by block, the blocks split over `workers` threads (the evaluation
+releases the GIL).  NEES is computed in the same generated code.
 
 Policies:
 - `open_loop`: U replayed (K = 0);
@@ -51,6 +51,7 @@ e.g. dask, cannot take them yet).  The results do not depend on workers, chunk, 
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 import multiprocessing as mp
 import queue
 from collections.abc import Mapping
@@ -259,7 +260,8 @@ def trial_block(problem: EyeHandProblem, n: int, m: int, shared: bool) -> ca.Fun
 
 
 class SegmentRunner:
-    """Compiled segments of n steps over blocks of `block` trials, `threads` blocks at a time.
+    """Compiled segments of n steps over blocks of `block` trials, the blocks split over `threads`
+    Python threads (CasADi's "thread" map of the compiled block was slower than one thread here).
 
     `__call__(x0 (T, 17), b0 (T, nx), U (T|1, n, 6), K (T|1, n, 6, nx), B (T|1, n, nx), XI_p, XI_o
     (T, n, 14))` -> (X (T, n+1, 17), Bel (T, n+1, nx), U (T, n, 6), NEES (T, n+1)), states 0..n; a plan with leading size 1 is shared
@@ -275,7 +277,7 @@ class SegmentRunner:
         self.build_info: dict[tuple, dict] = {}
 
     def compiled(self, n: int, shared: bool) -> ca.Function:
-        """The block function of n steps (compiled, cached on disk), mapped over the threads."""
+        """The block function of n steps (compiled, cached on disk)."""
         key = (n, shared)
         if key not in self._blocks:
             fun = trial_block(self.problem, n, self.block, shared)
@@ -285,8 +287,6 @@ class SegmentRunner:
                                                    self.log)
                 fun = compiled[fun.name()]
                 self.build_info[key] = info.as_dict()
-            if self.threads > 1:
-                fun = fun.map("threads", "thread", self.threads, [2, 3, 4] if shared else [], [], {})
             self._blocks[key] = fun
         return self._blocks[key]
 
@@ -294,9 +294,9 @@ class SegmentRunner:
         T, n = xi_p.shape[0], xi_p.shape[1]
         shared = U.shape[0] == 1
         fun = self.compiled(n, shared)
-        m, per_call = self.block, self.threads  # trials per block, blocks per call
-        calls = math.ceil(T / (m * per_call))
-        pad = calls * per_call * m - T
+        m = self.block
+        calls = math.ceil(T / m)
+        pad = calls * m - T
 
         def trials(a):  # (T, ...) -> (padded, ...), C-contiguous
             a = np.ascontiguousarray(a, dtype=float)
@@ -305,19 +305,28 @@ class SegmentRunner:
         plan = [U, np.swapaxes(K, -1, -2).reshape(K.shape[:2] + (-1,)), B]
         plan = [np.ascontiguousarray(a, float) for a in plan] if shared else [trials(a) for a in plan]
         args = [trials(a) for a in (x0, b0)] + plan + [trials(a) for a in (xi_p, xi_o)]
-        rows = per_call * m
-        outs = [np.empty((calls * rows, n + 1, layout.NX_MEAN)), np.empty((calls * rows, n + 1, b0.shape[1])),
-                np.empty((calls * rows, n, layout.NU)), np.empty((calls * rows, n + 1))]
-        buf, ev = fun.buffer()
-        for c in range(calls):
-            rs = slice(c * rows, (c + 1) * rows)
-            for j, a in enumerate(args):
-                buf.set_arg(j, memoryview((a if shared and j in (2, 3, 4) else a[rs]).reshape(-1)))
-            for j, a in enumerate(outs):
-                buf.set_res(j, memoryview(a[rs].reshape(-1)))
-            ev()
-            if buf.ret() != 0:
-                raise RuntimeError("the generated trial segment failed to evaluate")
+        outs = [np.empty((calls * m, n + 1, layout.NX_MEAN)), np.empty((calls * m, n + 1, b0.shape[1])),
+                np.empty((calls * m, n, layout.NU)), np.empty((calls * m, n + 1))]
+
+        def evaluate(blocks: range):  # one buffer per thread (CasADi releases the GIL while it evaluates)
+            buf, ev = fun.buffer()
+            for c in blocks:
+                rows = slice(c * m, (c + 1) * m)
+                for j, a in enumerate(args):
+                    buf.set_arg(j, memoryview((a if shared and j in (2, 3, 4) else a[rows]).reshape(-1)))
+                for j, a in enumerate(outs):
+                    buf.set_res(j, memoryview(a[rows].reshape(-1)))
+                ev()
+                if buf.ret() != 0:
+                    raise RuntimeError("the generated trial segment failed to evaluate")
+
+        threads = min(self.threads, calls)
+        if threads <= 1:
+            evaluate(range(calls))
+        else:
+            bounds = np.linspace(0, calls, threads + 1).astype(int)
+            with ThreadPoolExecutor(threads) as pool:
+                list(pool.map(evaluate, [range(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]))
         return tuple(a[:T] for a in outs)
 
 
