@@ -40,14 +40,16 @@ def warn(msg: str):
     print(msg, file=sys.stderr, flush=True)
 
 
-def build(cfg: dict, echo=log, warn=warn, marginal: bool = False) -> tuple[EyeHandProblem, BuildInfo]:
+def build(cfg: dict, echo=log, warn=warn, marginal: bool = False,
+          certainty_equivalent: bool = False) -> tuple[EyeHandProblem, BuildInfo]:
     """The eye-hand problem of a config, with its derivatives compiled (or cached) when enabled;
     progress through `echo`, compiler warnings through `warn`.  `marginal`: the config's scene with
-    its correlations dropped (problem.build_problem), in the config's (compact) belief."""
+    its correlations dropped (problem.build_problem), in the config's (compact) belief;
+    `certainty_equivalent`: its certainty-equivalent twin (problem.build_problem)."""
     t0 = time.perf_counter()
     params = config_mod.model_parameters(cfg)
     scene = config_mod.scene(cfg)
-    problem = build_problem(params, scene, cfg["horizon"]["N"], cfg["belief"], marginal)
+    problem = build_problem(params, scene, cfg["horizon"]["N"], cfg["belief"], marginal, certainty_equivalent)
     model_time = time.perf_counter() - t0
     cg = codegen_options(cfg)
     full = cfg["belief"] == "full"
@@ -497,3 +499,10 @@ def run_compare(cfg: dict, config_path: str | None, solvers=("ipopt",), cold: bo
     echo(f"agree: {'true' if report['agree'] else 'false'}  (DDP against the polished {', '.join(solvers)})")
     echo(f"wrote {out_dir}/comparison.json")
     return report
+
+
+
+def gaze_travel(arrays: dict) -> float:
+    """The gaze's path length in a plan (scene widths): 0 for an eye that never moves."""
+    g = np.asarray(arrays["mean"])[:, layout.GAZE:layout.GAZE + 2]
+    return float(np.linalg.norm(np.diff(g, axis=0), axis=1).sum())

@@ -30,6 +30,7 @@ class EyeHandProblem:
     params: ModelParameters
     scene: Scene
     representation: BeliefRepresentation
+    certainty_equivalent: bool = False  # costs at the means alone (model.costs), the closed loop's baseline
 
     @property
     def N(self) -> int:
@@ -128,12 +129,16 @@ def full_belief_dynamics(p: ModelParameters, rep: FullBelief, f: ca.Function) ->
 
 
 def build_problem(params: ModelParameters, scene: Scene, N: int, belief: str = "isotropic",
-                  marginal: bool = False) -> EyeHandProblem:
+                  marginal: bool = False, certainty_equivalent: bool = False) -> EyeHandProblem:
     """The eye-hand belief-space problem as CasADi functions f(x, u), l(x, u), lf(x).
 
     For the full belief, f is MX (an LDL^T solve; the NLP differentiates it at the matrix level) with
     closed-form derivatives supplied (`full_belief_dynamics`, what DDP and the generated code use);
     l and lf are SX for every representation.
+
+    `certainty_equivalent`: plan as if the means were the truth (model.costs: no covariance in any
+    cost term); the belief and its dynamics stay, so both planners' plans run through the same EKF
+    in the closed loop.
 
     `marginal`: the problem with the shared offsets' correlations dropped, each coordinate keeping
     its marginal prior variance and drift (the diagonals of Sigma_0 and Q), in a compact belief: a
@@ -159,8 +164,9 @@ def build_problem(params: ModelParameters, scene: Scene, N: int, belief: str = "
     else:
         s_next, P_next = belief_step(s, P, u, rep, params, marginal)
         f = ca.Function("belief_step", [x, u], [ca.vertcat(s_next, P_next)], ["x", "u"], ["x_next"])
-    l = ca.Function("running_cost", [x, u], [running_cost(s, P, u, rep, params)], ["x", "u"], ["l"])
-    lf = ca.Function("terminal_cost", [x], [terminal_cost(s, P, rep, params)], ["x"], ["lf"])
+    ce = certainty_equivalent
+    l = ca.Function("running_cost", [x, u], [running_cost(s, P, u, rep, params, ce)], ["x", "u"], ["l"])
+    lf = ca.Function("terminal_cost", [x], [terminal_cost(s, P, rep, params, ce)], ["x"], ["lf"])
     if correlated and not marginal:
         prior = rep.pack_covariance(scene.initial_covariance())
     else:
@@ -168,7 +174,7 @@ def build_problem(params: ModelParameters, scene: Scene, N: int, belief: str = "
     x0 = np.concatenate([scene.initial_mean(), prior])
     names = layout.STATE_NAMES + tuple(f"P{i}" for i in range(rep.size))
     ocp = OptimalControlProblem(
-        f=f, l=l, lf=lf, x0=x0, N=N, name=f"eyehand_{rep.name}",
+        f=f, l=l, lf=lf, x0=x0, N=N, name=f"eyehand_{rep.name}" + ("_ce" if ce else ""),
         state_names=names, control_names=layout.CONTROL_NAMES, supplied=supplied,
     )
-    return EyeHandProblem(ocp=ocp, params=params, scene=scene, representation=rep)
+    return EyeHandProblem(ocp=ocp, params=params, scene=scene, representation=rep, certainty_equivalent=ce)

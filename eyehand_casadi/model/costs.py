@@ -7,6 +7,12 @@ Scaling in tau (so that N = 150 and N = 300 give nearly the same plan, docs/mode
 - gate cost w_gate P(the hand crosses its gate's line outside the obstacles), once per
   crossing (a probability, so it does not scale with tau);
 - terminal cost w_T sum_i E|s_hi - s_T|^2, once.
+
+Certainty equivalence (`certainty_equivalent=True`, the baseline of the closed-loop experiment,
+paper section 1): the same costs as if the belief means were the truth, i.e. every covariance of
+the belief replaced by 0.  Only the obstacle's size (`obstacle_variance`) stays in the obstacle and
+gate terms; the terminal cost is the squared distance of the means.  Nothing in the cost then
+depends on the covariance, so the eye has no reason to move.
 """
 from __future__ import annotations
 
@@ -46,7 +52,12 @@ def expected_collision(hand_xy, obstacle_xy, S_pair, p: ModelParameters):
     return gaussian_density_2d(hand_xy - obstacle_xy, S)
 
 
-def obstacle_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
+def pair_covariance(P, i: int, j: int, rep: BeliefRepresentation, certainty_equivalent: bool = False):
+    """Cov(s_i - s_j) of uncertain elements i, j under the belief; 0 under certainty equivalence."""
+    return ca.DM.zeros(2, 2) if certainty_equivalent else rep.pair_covariance(P, i, j)
+
+
+def obstacle_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_equivalent: bool = False):
     """tau * w_obs * sum_i sum_j E[delta(s_hi, s_bj)] (eq. 9's second term, in expectation).
 
     Evaluated at `obstacle_substeps` points along each hand's step (positions s_h + (j/m) a_h,
@@ -57,7 +68,7 @@ def obstacle_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
     total = 0
     for hand_elem, hand_idx, a_idx in zip(layout.ELEMENT_OF_HAND, (layout.HAND1, layout.HAND2), (0, 2)):
         for ob_elem, ob_idx in zip(layout.ELEMENT_OF_OBSTACLE, layout.OBSTACLES):
-            S_pair = rep.pair_covariance(P, hand_elem, ob_elem)
+            S_pair = pair_covariance(P, hand_elem, ob_elem, rep, certainty_equivalent)
             for j in range(m):
                 hand = s[hand_idx:hand_idx + 2] + (j / m) * a[a_idx:a_idx + 2]
                 total = total + expected_collision(hand, s[ob_idx:ob_idx + 2], S_pair, p) / m
@@ -71,7 +82,7 @@ def normal_cdf(x):
     return 0.5 * (1 + ca.erf(x / math.sqrt(2.0)))
 
 
-def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
+def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_equivalent: bool = False):
     """w_gate * E[hand crosses its gate's line in this step outside the gate] (a model extension).
 
     The instruction of the experiment (section 5: "passing in between a pair of obstacles") as a
@@ -106,8 +117,8 @@ def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
         centre = 0.5 * (b1 + b2)
         target = s[layout.TARGET:layout.TARGET + 2]
         n = n * ca.sign(ca.dot(n, target - centre))  # towards the target (constant along a plan)
-        S1 = rep.pair_covariance(P, hand_elem, ea)
-        S2 = rep.pair_covariance(P, hand_elem, eb)
+        S1 = pair_covariance(P, hand_elem, ea, rep, certainty_equivalent)
+        S2 = pair_covariance(P, hand_elem, eb, rep, certainty_equivalent)
         s1 = ca.sqrt(ca.mtimes([e.T, S1, e]) + p.obstacle_variance)
         s2 = ca.sqrt(ca.mtimes([e.T, S2, e]) + p.obstacle_variance)
         sn = ca.sqrt(0.5 * (ca.mtimes([n.T, S1, n]) + ca.mtimes([n.T, S2, n])) + p.obstacle_variance)
@@ -122,24 +133,25 @@ def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
     return p.gate_weight * total
 
 
-def running_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters):
+def running_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_equivalent: bool = False):
     """Eq. 9 (as a cost to minimise) in expectation under the belief (eq. 1), plus the gate cost
-    (`gate_cost`, 0 when gate_weight is 0)."""
-    cost = action_cost(a, p) + obstacle_cost(s, P, a, rep, p)
+    (`gate_cost`, 0 when gate_weight is 0); at the means alone under certainty equivalence."""
+    cost = action_cost(a, p) + obstacle_cost(s, P, a, rep, p, certainty_equivalent)
     if p.gate_weight > 0:
-        cost = cost + gate_cost(s, P, a, rep, p)
+        cost = cost + gate_cost(s, P, a, rep, p, certainty_equivalent)
     return cost
 
 
-def terminal_cost(s, P, rep: BeliefRepresentation, p: ModelParameters):
+def terminal_cost(s, P, rep: BeliefRepresentation, p: ModelParameters, certainty_equivalent: bool = False):
     """w_T sum_i E|s_hi - s_T|^2 = w_T sum_i (|m_hi - m_T|^2 + tr Cov(s_hi - s_T)).
 
-    Uncertainty about the hands and the target at the end is itself costly.
+    Uncertainty about the hands and the target at the end is itself costly (not so under
+    certainty equivalence: the trace is 0).
     """
     total = 0
     target = s[layout.TARGET:layout.TARGET + 2]
     for hand_elem, hand_idx in zip(layout.ELEMENT_OF_HAND, (layout.HAND1, layout.HAND2)):
         d = s[hand_idx:hand_idx + 2] - target
-        S = rep.pair_covariance(P, hand_elem, layout.ELEMENT_OF_TARGET)
+        S = pair_covariance(P, hand_elem, layout.ELEMENT_OF_TARGET, rep, certainty_equivalent)
         total = total + ca.dot(d, d) + ca.trace(S)
     return p.target_weight * total
