@@ -2,7 +2,8 @@
 
 Sits above the solvers and the search, below the pipeline: `worlds` (true worlds and their random
 streams), `engine` (the trial loop in generated code and the policies), `reference` (the same loop
-in plain numpy, the oracle).
+in plain numpy, the oracle), `outcomes` (what the trials achieved: per-trial outcomes, aggregates,
+the paired comparison of two planners).
 """
 from __future__ import annotations
 
