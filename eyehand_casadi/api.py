@@ -210,6 +210,42 @@ def compare(config: str | Path | dict | None = None, overrides: dict | list | tu
                    lambda: run_compare(cfg, path, solvers=tuple(solvers), cold=cold, echo=echo, write_dir=staging))
 
 
+@dataclass
+class Simulation:
+    """One closed-loop run (eyehand-simulate): its resolved config, simulation.json, its directory."""
+
+    config: dict = field(repr=False)
+    report: dict = field(repr=False)
+    out_dir: Path | None
+    converged: bool
+
+    def __repr__(self) -> str:
+        fail = {k: v["failure"]["p"] for k, v in self.report["planners"].items()}
+        return f"Simulation(failure={fail}, out_dir={str(self.out_dir) if self.out_dir else None!r})"
+
+
+def simulate(config: str | Path | dict | None = None, overrides: dict | list | tuple | None = None,
+             out: str | Path | None = None, overwrite: bool = False, write: bool = True,
+             from_dir: str | Path | None = None, figures: bool | None = None, echo=print) -> Simulation:
+    """The closed loop of a config (see eyehand-simulate): both plans, solved or read from
+    `from_dir` (a run directory of eyehand-solve or eyehand-simulate for the same problem), their
+    trials in the same sampled worlds, and the files.  Trials, policy, seed, workers and world are
+    config keys (`simulate.*`, `seed`, `world.*`), e.g. overrides={"simulate.trials": 200}."""
+    from .pipeline import check_from_dir, check_simulate_config, run_simulate
+
+    cfg, path = _with_overrides(config, overrides)
+    if figures is not None:
+        cfg["output"]["figures"] = bool(figures)
+    check_simulate_config(cfg)  # before anything is built or written
+    if from_dir is not None:
+        check_from_dir(str(from_dir), cfg)
+    run_dir, staging = _stage(cfg, path, out, overwrite, write, suffix="-simulate")
+    result = _finish(run_dir, staging, cfg, lambda: run_simulate(
+        cfg, path, None if from_dir is None else str(from_dir), echo=echo, write_dir=staging))
+    return Simulation(config=cfg, report=result.report, out_dir=result.out_dir if write else None,
+                      converged=result.converged)
+
+
 def load(run_dir: str | Path) -> Run:
     """The Run of a directory written by eyehand-solve (or solve): config.yaml, summary.json,
     solution.npz."""

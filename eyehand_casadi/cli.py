@@ -1,8 +1,9 @@
-"""Command-line entry points: `eyehand-solve` and `eyehand-compare`, built on eyehand_casadi.api.
+"""Command-line entry points: `eyehand-solve`, `eyehand-compare` and `eyehand-simulate`, built on
+eyehand_casadi.api.
 
 Exit codes (also in --help and the README):
-  0  success (solve: converged; compare: the solvers agree)
-  1  the solver did not converge / the solvers do not agree
+  0  success (solve: converged; compare: the solvers agree; simulate: both plans converged)
+  1  the solver did not converge / the solvers do not agree / a plan of simulate did not converge
   2  a mistake in the config, the command line or --out: one line `error: <key>: <what was expected>`
   3  an internal error (a bug): one line `internal error: ...`; the traceback goes to traceback.txt
      of the run directory, or to stderr with --debug
@@ -25,8 +26,10 @@ EXIT_INTERNAL = 3
 EXIT_INTERRUPTED = 130
 
 EXIT_CODES_HELP = """exit codes:
-  0  success (eyehand-solve: converged; eyehand-compare: the solvers agree)
-  1  the solver did not converge (eyehand-compare: the solvers do not agree)
+  0  success (eyehand-solve: converged; eyehand-compare: the solvers agree; eyehand-simulate: both
+     plans converged)
+  1  the solver did not converge (eyehand-compare: the solvers do not agree; eyehand-simulate: a
+     plan did not converge, its trials are still written)
   2  a mistake in the config, the command line or --out: one line "error: <key>: <what was expected>"
   3  internal error (a bug): one line "internal error: ..."; the traceback is in traceback.txt of the
      run directory (or on stderr with --debug)
@@ -147,6 +150,49 @@ def compare_main(argv=None) -> int:
         report = api.compare(args.config, overrides=_overrides(args), out=args.out, overwrite=args.overwrite,
                              solvers=tuple(args.solvers), cold=not args.no_cold)
         return EXIT_OK if report.get("agree") else EXIT_NOT_CONVERGED
+
+    return _run(args, body)
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (the message becomes `error: --trials: expected ...`)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1 or str(value) != text.strip().lstrip("+"):
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def simulate_main(argv=None) -> int:
+    from .simulation.engine import POLICIES
+
+    ap = _common_parser("eyehand-simulate", "Execute the belief-space plan and the certainty-equivalent plan of a "
+                        "config in sampled true worlds (the same worlds for both) and compare what they achieve.")
+    ap.add_argument("--from", dest="from_dir", default=None, metavar="RUN_DIR",
+                    help="use the plans of this run directory (eyehand-solve's solution.npz; eyehand-simulate's "
+                         "also solution_ce.npz) instead of solving; it must be of the same config")
+    ap.add_argument("--trials", type=_positive_int, default=None, help="trials per planner (default: simulate.trials)")
+    ap.add_argument("--policy", choices=POLICIES, default=None, help="default: simulate.policy")
+    ap.add_argument("--seed", type=int, default=None, help="seed of the sampled worlds (default: the config's seed)")
+    ap.add_argument("--workers", type=int, default=None, help="threads / processes for the trials, 0: all cores "
+                                                              "(default: simulate.workers)")
+    ap.add_argument("--no-figures", action="store_true", help="skip figure2.png and outcomes.png")
+    args = ap.parse_args(argv)
+
+    def body():
+        from . import api
+
+        overrides = _overrides(args)
+        for key, value in (("simulate.trials", args.trials), ("simulate.policy", args.policy), ("seed", args.seed),
+                           ("simulate.workers", args.workers)):
+            if value is not None:
+                overrides.append(f"{key}={value}")
+        run = api.simulate(args.config, overrides=overrides, out=args.out, overwrite=args.overwrite,
+                           from_dir=args.from_dir, figures=False if args.no_figures else None)
+        print(f"wrote {run.out_dir}/simulation.json, trials.npz, solution.npz, solution_ce.npz, config.yaml")
+        return EXIT_OK if run.converged else EXIT_NOT_CONVERGED
 
     return _run(args, body)
 

@@ -27,6 +27,7 @@ import yaml
 from .codegen import CodegenOptions
 from .model.belief import BELIEFS
 from .model.parameters import LATENCY_MODELS, LATENCY_NORMS, PROPRIOCEPTIVE_CAPS, ModelParameters, Scene
+from .simulation.engine import POLICIES
 from .solvers.common import BACKENDS, REGULARIZATIONS, SOLVERS, DDPOptions
 from .solvers.nlp import NLPOptions
 
@@ -208,6 +209,16 @@ SCHEMA: dict[str, Any] = {
         "surrogate_plans": Field("int", lambda n: 1 <= n <= 16, "an integer from 1 to 16"),
         "workers": Field("int", lambda n: 0 <= n <= 1024, "an integer from 0 to 1024 (0: all cores)"),
     },
+    "simulate": {
+        "trials": Field("int", lambda n: 1 <= n <= 1_000_000, "an integer from 1 to 1000000 (trials per planner)"),
+        "policy": Field("str", choices=POLICIES),
+        "replan_every": Field("int", lambda n: 1 <= n <= 100_000, "an integer from 1 to 100000 (steps between re-solves)"),
+        "workers": Field("int", lambda n: 0 <= n <= 1024, "an integer from 0 to 1024 (0: all cores)"),
+    },
+    "world": {
+        "prior_scale": between(1e-6, 1e6, "a factor on the prior's variances"),
+        "scene": Field("fixed_scene"),
+    },
     "codegen": {
         "enabled": Field("bool"),
         "compiler": Field("str", _command, "a compiler command (quotes balanced, as a shell splits it)"),
@@ -305,6 +316,8 @@ def _check_field(key: str, value, spec: Field):
                               f"{', '.join(HAND_ROUTES)}, got {show(value)}")
     elif kind == "point":
         value = _point(key, value)
+    elif kind == "fixed_scene":
+        value = _fixed_scene(key, value)
     elif kind == "gate":
         if not isinstance(value, list) or len(value) != 2:
             raise ConfigError(f"{key}: expected two obstacles [[x, y], [x, y]], got {show(value)}")
@@ -330,6 +343,21 @@ def _point(key, value):
     if not all(math.isfinite(c) for c in point):
         raise ConfigError(f"{key}: expected a point [x, y] of two finite numbers, got {show(value)}")
     return point
+
+
+def _fixed_scene(key, value):
+    """null, or a true scene {target: [x, y], gates: {left: [[x, y], [x, y]], right: [...]}} (the
+    `scene` section's form), each point checked as there."""
+    if value is None:
+        return None
+    form = "null or {target: [x, y], gates: {left: [[x, y], [x, y]], right: [[x, y], [x, y]]}}"
+    if not isinstance(value, dict) or set(value) != {"target", "gates"}:
+        raise ConfigError(f"{key}: expected {form}, got {show(value)}")
+    gates = value["gates"]
+    if not isinstance(gates, dict) or set(gates) != {"left", "right"}:
+        raise ConfigError(f"{key}.gates: expected {{left: [[x, y], [x, y]], right: [[x, y], [x, y]]}}, got {show(gates)}")
+    return {"target": _check_field(f"{key}.target", value["target"], POINT),
+            "gates": {g: _check_field(f"{key}.gates.{g}", gates[g], Field("gate")) for g in ("left", "right")}}
 
 
 def _validate(tree, schema, prefix="", null_is_empty=False) -> dict:

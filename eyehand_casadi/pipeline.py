@@ -506,3 +506,276 @@ def gaze_travel(arrays: dict) -> float:
     """The gaze's path length in a plan (scene widths): 0 for an eye that never moves."""
     g = np.asarray(arrays["mean"])[:, layout.GAZE:layout.GAZE + 2]
     return float(np.linalg.norm(np.diff(g, axis=0), axis=1).sum())
+
+# ------------------------------------------------------------------------------------------------
+# The closed loop: eyehand-simulate
+# ------------------------------------------------------------------------------------------------
+PLANNERS = ("belief", "certainty_equivalent")  # the two planners, the belief-space one first
+PLANNER_PREFIX = {"belief": "belief", "certainty_equivalent": "ce"}  # their files and array names
+PLAN_FILES = {"belief": "solution.npz", "certainty_equivalent": "solution_ce.npz"}
+# A --from run must have been solved for the same problem: these sections must agree.
+SAME_PROBLEM_SECTIONS = ("horizon", "belief", "model", "cost", "scene", "prior")
+
+
+class PlannedPolicy(NamedTuple):
+    """One planner's plan as the trials use it: its problem, the solution.npz arrays, a summary."""
+
+    problem: EyeHandProblem
+    arrays: dict
+    summary: dict
+
+
+def _differences(a, b, prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ between two config trees."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [d for k in sorted(set(a) | set(b)) for d in _differences(a.get(k), b.get(k), f"{prefix}{k}.")]
+    return [] if a == b else [prefix.rstrip(".")]
+
+
+def check_from_dir(from_dir: str, cfg: dict) -> Path:
+    """The run directory of --from, checked before any work: it holds config.yaml and
+    solution.npz of a run solved for the same problem (SAME_PROBLEM_SECTIONS) as `cfg`."""
+    d = Path(from_dir)
+    if not d.is_dir():
+        raise config_mod.ConfigError(f"--from: {from_dir} is not a directory (expected a run directory of eyehand-solve)")
+    for name in ("solution.npz", "config.yaml"):
+        if not (d / name).is_file():
+            raise config_mod.ConfigError(f"--from: {from_dir} has no {name} (expected a run directory of eyehand-solve "
+                                         "or eyehand-simulate)")
+    try:
+        theirs = config_mod.load_config(d / "config.yaml")
+    except config_mod.ConfigError as e:
+        raise config_mod.ConfigError(f"--from: {from_dir}/config.yaml is not a valid config ({e})")
+    diff = [k for s in SAME_PROBLEM_SECTIONS for k in _differences({s: theirs[s]}, {s: cfg[s]})]
+    if diff:
+        raise config_mod.ConfigError(f"--from: {from_dir} was solved for another config ({', '.join(diff[:4])}"
+                                     f"{' ...' if len(diff) > 4 else ''} differ); pass the config it was solved with")
+    return d
+
+
+def read_plan(path: Path, problem: EyeHandProblem, policy: str) -> dict:
+    """solution.npz's arrays, checked against the problem (and the gains the policy needs)."""
+    want = {"controls": (problem.N, problem.ocp.nu), "belief": (problem.N + 1, problem.ocp.nx)}
+    if policy != "open_loop":
+        want["gains"] = (problem.N, problem.ocp.nu, problem.ocp.nx)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError) as e:
+        raise config_mod.ConfigError(f"--from: cannot read {path} ({config_mod.clip(str(e) or type(e).__name__)})")
+    for key, shape in want.items():
+        if key not in arrays:
+            why = " (a solve by Ipopt or fatrop has none; policy open_loop needs no gains)" if key == "gains" else ""
+            raise config_mod.ConfigError(f"--from: {path} has no {key}{why}")
+        if arrays[key].shape != shape or not np.all(np.isfinite(arrays[key])):
+            raise config_mod.ConfigError(f"--from: {path}: expected finite {key} of shape {shape}, got {arrays[key].shape}")
+    return arrays
+
+
+def plan_summary(problem: EyeHandProblem, plan: Plan, arrays: dict) -> dict:
+    """What simulation.json says of a plan solved here: cost, status, start, fixation order, the
+    gaze's travel, and over the search's converged starts how many there were and their cost range
+    (for the certainty-equivalent planner: whether every start found the same still-eye plan)."""
+    from .analysis.metrics import analyse
+
+    out = {"source": "solved", "cost": plan.result.cost, "status": plan.result.status,
+           "converged": plan.result.converged, "best_start": plan.start.name,
+           "fixation_order": analyse(arrays)["fixation_order"], "gaze_travel": gaze_travel(arrays)}
+    if plan.search is not None:
+        costs = [r.cost for r in plan.search.results if r.converged]
+        plains = [r.cost for r, s in zip(plan.search.results, plan.search.starts) if s.stage == "plain"]
+        out.update(starts=len(plan.search.results), starts_converged=len(costs),
+                   converged_cost_range=[min(costs), max(costs)] if costs else None,
+                   plain_start_cost=plains[0] if plains else None)
+    return out
+
+
+def plan_policy(cfg: dict, which: str, from_dir: Path | None, echo=log, warn=warn) -> PlannedPolicy:
+    """One planner's problem and plan: read from --from when it holds this planner's solution
+    (eyehand-solve writes the belief plan, eyehand-simulate both), else solved by solve_plan."""
+    ce = which == "certainty_equivalent"
+    problem, info = build(cfg, echo, warn, certainty_equivalent=ce)
+    policy = cfg["simulate"]["policy"]
+    if from_dir is not None and (from_dir / PLAN_FILES[which]).is_file():
+        arrays = read_plan(from_dir / PLAN_FILES[which], problem, policy)
+        echo(f"plan ({which.replace('_', ' ')}): read from {from_dir / PLAN_FILES[which]}")
+        return PlannedPolicy(problem, arrays, {"source": str(from_dir / PLAN_FILES[which]),
+                                               "gaze_travel": gaze_travel(arrays)})
+    echo(f"plan ({which.replace('_', ' ')}): solving" + (" (costs at the means; belief terms dropped)" if ce else ""))
+    plan = solve_plan(cfg, problem, echo, warn)
+    arrays = solution_arrays(problem, plan.result)
+    arrays["obstacle_size"] = np.float64(2 * cfg["scene"]["obstacle_size"])
+    summary = plan_summary(problem, plan, arrays)
+    echo(f"plan ({which.replace('_', ' ')}): {summary['status']}, cost {summary['cost']:.6g}, fixation order "
+         f"{' -> '.join(summary['fixation_order']) or 'none'}, gaze travel {summary['gaze_travel']:.3g}")
+    return PlannedPolicy(problem, arrays, summary)
+
+
+def check_simulate_config(cfg: dict):
+    """What eyehand-simulate needs beyond a valid config, checked before anything is built: the
+    feedback and replan policies use DDP's gains, which the NLP solvers do not give."""
+    policy = cfg["simulate"]["policy"]
+    if policy != "open_loop" and cfg["solver"]["name"] not in METHODS:
+        raise config_mod.ConfigError(f"simulate.policy: {policy} needs DDP's feedback gains; solver.name "
+                                     f"{cfg['solver']['name']} gives none (use policy open_loop, or solver ddp | ilqr)")
+
+
+def world_setting(cfg: dict) -> dict:
+    """The `world` section as the trial engine takes it (a fixed scene as target and 4 obstacles)."""
+    world = cfg["world"]
+    scene = world["scene"]
+    if scene is not None:
+        scene = {"target": scene["target"], "obstacles": scene["gates"]["left"] + scene["gates"]["right"]}
+    return {"prior_scale": world["prior_scale"], "scene": scene}
+
+
+def resolved_workers(n: int) -> int:
+    """simulate.workers / search.workers: 0 means all cores."""
+    import os
+
+    return n if n > 0 else max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+class ProgressMap:
+    """An executor for the trial engine (map(fn, items) -> list, order kept) that runs the items in
+    rounds of `workers` forked processes and reports after each round how many trials are done."""
+
+    def __init__(self, workers: int, total: int, label: str, echo=log):
+        from .simulation.engine import ForkedProcesses
+
+        self.pool, self.workers, self.total, self.label, self.echo = ForkedProcesses(workers), workers, total, label, echo
+
+    def map(self, fn, items) -> list:
+        items, out, done, t0 = list(items), [], 0, time.perf_counter()
+        for i in range(0, len(items), self.workers):
+            part = items[i:i + self.workers]
+            out += self.pool.map(fn, part)
+            done += sum(len(range(*sl.indices(self.total))) for sl in part)
+            self.echo(f"  trials ({self.label}): {done}/{self.total}, {time.perf_counter() - t0:.1f} s")
+        return out
+
+
+def run_trials(cfg: dict, planned: PlannedPolicy, worlds, label: str, echo=log):
+    """The trials of one planner in `worlds` (simulation.engine.simulate_trials) with the config's
+    policy, and their outcomes and aggregates; progress through `echo`."""
+    import math
+
+    from .simulation.engine import simulate_trials
+    from .simulation.outcomes import aggregate, evaluate_trials
+
+    sim = cfg["simulate"]
+    workers, T = resolved_workers(sim["workers"]), worlds.trials
+    kwargs = {"replan_every": sim["replan_every"], "workers": workers, "codegen": codegen_options(cfg)}
+    if sim["policy"] == "replan":
+        method = cfg["solver"]["name"] if cfg["solver"]["name"] in METHODS else "ddp"
+        options = ddp_options(cfg, method)
+        kwargs.update(solver_factory=lambda ocp: DDPSolver(ocp, options, ddp_backend(cfg), codegen_options(cfg),
+                                                           log=lambda msg: None),
+                      executor=ProgressMap(workers, T, label, echo), chunk=max(1, math.ceil(T / (10 * workers))))
+    t0 = time.perf_counter()
+    batch = simulate_trials(planned.problem, planned.arrays, sim["policy"], worlds, **kwargs)
+    elapsed = time.perf_counter() - t0
+    outcomes = evaluate_trials(planned.problem, planned.problem.times(), batch.true_states, batch.controls,
+                               cfg["scene"]["obstacle_size"])
+    summary = aggregate(outcomes, batch.nees, batch.nees_dof)
+    summary["trials_time_s"] = elapsed
+    if batch.info:
+        summary["engine"] = batch.info
+    echo(f"trials ({label}): {T} in {elapsed:.2f} s; success {summary['success']['p']:.3f}, collision "
+         f"{summary['collision']['p']:.3f}, gates missed {summary['gate_missed']['left']['p']:.3f} / "
+         f"{summary['gate_missed']['right']['p']:.3f}")
+    return batch, outcomes, summary
+
+
+def trials_arrays(problem: EyeHandProblem, worlds, batches: dict, outcomes: dict) -> dict:
+    """trials.npz: the times, the worlds' initial states and seeds, and per planner (prefix
+    belief_ / ce_) the true states, the EKF's beliefs, the controls, the NEES and the outcomes."""
+    arrays = {"t": problem.times(), "x0_true": worlds.x0_true, "trial_index": worlds.trial_index,
+              "seed": np.int64(-1 if worlds.seed is None else worlds.seed),
+              "state_names": np.array(layout.STATE_NAMES)}
+    for which, batch in batches.items():
+        prefix = PLANNER_PREFIX[which]
+        arrays.update({f"{prefix}_true_states": batch.true_states, f"{prefix}_beliefs": batch.beliefs,
+                       f"{prefix}_controls": batch.controls, f"{prefix}_nees": batch.nees})
+        arrays.update(outcomes[which].arrays(prefix))
+    return arrays
+
+
+def simulate_figures(out_dir: Path, cfg: dict, batches: dict, outcomes: dict, report: dict) -> list[str]:
+    """figure2.png (the model's figure 2, one panel per planner) and outcomes.png."""
+    from .analysis.trial_plots import plot_figure2, plot_outcomes
+
+    formats = tuple(cfg["output"]["formats"])
+    panels = []
+    for which, batch in batches.items():
+        rows = outcomes[which].arrays("x")
+        agg = report["planners"][which]
+        panels.append({"title": f"{which.replace('_', ' ')} plan, {cfg['simulate']['policy']}: {agg['trials']} trials\n"
+                                f"success {agg['success']['p']:.3f}, collision {agg['collision']['p']:.3f}",
+                       "states": batch.true_states, "fixation_xy": rows["x_fixation_xy"],
+                       "fixation_label": rows["x_fixation_label"]})
+    written, _ = plot_figure2(panels, cfg["scene"]["obstacle_size"], out_dir / "figure2.png", formats=formats)
+    more, _ = plot_outcomes(report["planners"], report["paired"], out_dir / "outcomes.png", formats=formats)
+    return written + more
+
+
+def simulate_settings(cfg: dict, from_dir: Path | None) -> dict:
+    sim = cfg["simulate"]
+    return {"trials": sim["trials"], "policy": sim["policy"], "replan_every": sim["replan_every"],
+            "seed": cfg["seed"], "world": cfg["world"], "workers": resolved_workers(sim["workers"]),
+            "N": cfg["horizon"]["N"], "tau": cfg["horizon"]["tau"], "belief": cfg["belief"],
+            "obstacle_size": cfg["scene"]["obstacle_size"], "from": None if from_dir is None else str(from_dir)}
+
+
+class SimulateOutput(NamedTuple):
+    report: dict  # simulation.json's content
+    out_dir: Path
+    converged: bool  # both plans converged (or were read from --from)
+
+
+def run_simulate(cfg: dict, config_path: str | None, from_dir: str | None = None, echo=log,
+                 write_dir: Path | None = None) -> SimulateOutput:
+    """The closed loop: both plans (belief space, certainty equivalent; solved, or read from
+    `from_dir`), the trials of each in the same sampled worlds (simulation.engine), their outcomes
+    and the paired comparison (simulation.outcomes), then the files: config.yaml, solution.npz and
+    solution_ce.npz (the plans, so that the directory serves as --from again), simulation.json,
+    trials.npz, figure2.png, outcomes.png.  `cfg` itself is not changed."""
+    from .simulation.outcomes import compare_planners
+    from .simulation.worlds import sample_worlds
+
+    check_simulate_config(cfg)
+    cfg = with_output_dir(cfg, config_path, "-simulate")
+    source = check_from_dir(from_dir, cfg) if from_dir is not None else None
+    out_dir = Path(cfg["output"]["dir"])
+    write_dir = Path(write_dir) if write_dir is not None else out_dir
+    warn_once = print_once()
+    sim = cfg["simulate"]
+    echo(f"eyehand-simulate: belief {cfg['belief']}, N = {cfg['horizon']['N']}, tau = {cfg['horizon']['tau']} s; "
+         f"{sim['trials']} trials per planner, policy {sim['policy']}, seed {cfg['seed']}")
+    planned = {which: plan_policy(cfg, which, source, echo, warn_once) for which in PLANNERS}
+    worlds = sample_worlds(planned["belief"].problem, sim["trials"], cfg["seed"], world_setting(cfg))
+    batches, outcomes, planners = {}, {}, {}
+    for which in PLANNERS:
+        batches[which], outcomes[which], planners[which] = run_trials(cfg, planned[which], worlds,
+                                                                      which.replace("_", " "), echo)
+    report = {"settings": simulate_settings(cfg, source),
+              "plans": {which: planned[which].summary for which in PLANNERS},
+              "planners": planners,
+              "paired": compare_planners(outcomes["belief"], outcomes["certainty_equivalent"])}
+    report["paired"]["first"], report["paired"]["second"] = PLANNERS
+    if cfg["output"]["figures"]:
+        report["figures"] = [str(out_dir / Path(p).name)
+                             for p in simulate_figures(write_dir, cfg, batches, outcomes, report)]
+    write_dir.mkdir(parents=True, exist_ok=True)
+    write_yaml_atomic(write_dir / "config.yaml", cfg)
+    for which in PLANNERS:
+        write_npz_atomic(write_dir / PLAN_FILES[which], **planned[which].arrays)
+    write_npz_atomic(write_dir / "trials.npz", **trials_arrays(planned["belief"].problem, worlds, batches, outcomes))
+    write_json_atomic(write_dir / "simulation.json", report)
+    f = report["paired"]["failure"]
+    echo(f"failure (collision or a gate missed): belief {planners['belief']['failure']['p']:.3f}, certainty "
+         f"equivalent {planners['certainty_equivalent']['failure']['p']:.3f}; difference {f['difference']:+.3f} "
+         f"[{f['difference_ci95'][0]:+.3f}, {f['difference_ci95'][1]:+.3f}], McNemar exact p = "
+         f"{f['mcnemar']['p_two_sided']:.3g} (discordant {f['mcnemar']['b']} / {f['mcnemar']['c']})")
+    converged = all(p.summary.get("converged", True) for p in planned.values())
+    return SimulateOutput(report, out_dir, converged)

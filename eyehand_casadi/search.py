@@ -399,6 +399,8 @@ def run_surrogate_search(problem: EyeHandProblem, surrogate: EyeHandProblem, sea
 
 def distinct_best(search: Search | SearchResult, n: int) -> list[int]:
     """Indices of the n best converged plans with a gaze schedule, one per (order, routes)."""
+    if n <= 0:  # refine_plans: 0, no timing stage
+        return []
     order = sorted(range(len(search.results)), key=lambda i: rank_key(search.results[i]))
     out, kinds = [], set()
     for i in order:

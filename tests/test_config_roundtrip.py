@@ -43,6 +43,9 @@ def _changed(key: str, value, spec: Field):
         candidates = [[round(c + 0.01, 6) for c in value], [round(c - 0.01, 6) for c in value]]
     elif kind == "gate":
         candidates = [[[round(p[0] + 0.01, 6), p[1]] for p in value]]
+    elif kind == "fixed_scene":  # world.scene: null or a true scene in the scene section's form
+        candidates = [None] if value is not None else [
+            {"target": [0.5, 0.88], "gates": {"left": [[0.41, 0.7], [0.46, 0.71]], "right": [[0.63, 0.4], [0.68, 0.4]]}}]
     else:  # pragma: no cover - a new kind of field: this test must learn it
         raise AssertionError(f"{key}: unknown field kind {kind}")
     for c in candidates:

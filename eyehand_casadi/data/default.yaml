@@ -2,7 +2,7 @@
 # Units: positions in scene widths (the scene is the unit square, x to the right, y up),
 # time in seconds.  Every key is validated on load; `--set section.key=value` overrides any key.
 
-seed: 0                      # seeds every random choice (search jitter, tests' random guesses)
+seed: 0                      # seeds every random choice (search jitter, tests' random guesses, eyehand-simulate's worlds)
 
 horizon:
   tau: 0.02                  # time step (s); the paper does not give it. 20 ms resolves the 150 ms post-saccadic delay in 7 steps
@@ -132,6 +132,19 @@ search:                      # the outer search for the task's optimum (README, 
                              # plans in the full belief, warm-started (README, correlated uncertainty)
   surrogate_plans: 3         # how many of the surrogate's best plans (one per order and routes) are re-solved in full
   workers: 0                 # processes; 0: all cores
+
+simulate:                    # eyehand-simulate: the plan executed in sampled true worlds (README, Closed loop)
+  trials: 1000               # trials per planner (belief space and certainty equivalent, in the same worlds and noise)
+  policy: feedback           # open_loop: the planned controls replayed | feedback: DDP's local policy u = U + K (b - B) on the
+                             # EKF's belief | replan: re-solve from the belief every replan_every steps (receding horizon)
+  replan_every: 5            # replan: steps between two re-solves (>= 1)
+  workers: 0                 # threads (open_loop, feedback) or processes (replan) for the trials; 0: all cores
+
+world:                       # the true worlds of the trials; the defaults draw them from the planner's own prior
+  prior_scale: 1.0           # the true initial state is drawn with the prior's covariance times this (< 1: a world narrower than
+                             # the planner believes, > 1: wider)
+  scene: null                # a fixed true scene instead of a sampled one, {target: [x, y], gates: {left: [[x, y], [x, y]],
+                             # right: [[x, y], [x, y]]}} (the scene section's form); the hands are still drawn from the prior
 
 # codegen: generated C for the derivatives and the DDP iteration, with its defaults and meaning in CodegenOptions
 # (eyehand_casadi/codegen.py), same names: enabled, compiler, flags, compile_full, flags_full, cache_dir
