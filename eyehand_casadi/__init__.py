@@ -5,6 +5,7 @@ The Python API (see eyehand_casadi.api and the README):
     import eyehand_casadi as eh
     run = eh.solve("configs/default.yaml", overrides={"horizon.N": 40})
     run = eh.load("runs/default")
+    sim = eh.simulate("configs/default.yaml", overrides={"simulate.trials": 200}, from_dir="runs/default")
 """
 from __future__ import annotations
 
@@ -23,6 +24,13 @@ def compare(*args, **kwargs):
     return _compare(*args, **kwargs)
 
 
+def simulate(*args, **kwargs):
+    """eyehand_casadi.api.simulate (eyehand-simulate: the closed loop)."""
+    from .api import simulate as _simulate
+
+    return _simulate(*args, **kwargs)
+
+
 def load(run_dir):
     """eyehand_casadi.api.load."""
     from .api import load as _load
@@ -30,4 +38,4 @@ def load(run_dir):
     return _load(run_dir)
 
 
-__all__ = ["compare", "load", "solve"]
+__all__ = ["compare", "load", "simulate", "solve"]

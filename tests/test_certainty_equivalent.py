@@ -51,9 +51,9 @@ def test_certainty_equivalent_optimum_keeps_the_eye_still(default_cfg, cache_dir
     """The search's saccadic starts all end where the still-gaze start does: nothing in the CE cost
     rewards looking, so the eye's moves are pure cost and DDP removes them."""
     cfg = copy.deepcopy(default_cfg)
-    cfg["horizon"].update(tau=0.04, N=75)  # the grid of test_search: its derivatives are compiled once
+    cfg["horizon"].update(tau=0.075, N=40)  # the grid of test_simulate_cli: the same compiled code
     cfg["codegen"]["cache_dir"] = str(cache_dir)
-    cfg["solver"].update(verbose=0, backend="numpy")  # no compiled DDP iteration to build for N = 75 solves
+    cfg["solver"]["verbose"] = 0
     cfg["search"]["enabled"] = False
     problem, _ = build(cfg, lambda m: None, certainty_equivalent=True)
     plain = solve_plan(cfg, problem, lambda m: None).result
@@ -70,5 +70,5 @@ def test_certainty_equivalent_optimum_keeps_the_eye_still(default_cfg, cache_dir
     # the belief-space problem keeps a saccadic plan from the same start, cheaper than its still eye
     belief_problem, _ = build(cfg, lambda m: None)
     belief_solver = local_solver(cfg, belief_problem)
-    still, looking = belief_solver(plain_guess(problem.scene, 75, problem.params.tau)), belief_solver(saccadic[0].U0)
+    still, looking = belief_solver(plain_guess(problem.scene, 40, problem.params.tau)), belief_solver(saccadic[0].U0)
     assert looking.cost < still.cost and gaze_travel(solution_arrays(belief_problem, looking)) > 0.3

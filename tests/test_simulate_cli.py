@@ -12,7 +12,8 @@ import yaml
 from eyehand_casadi.config import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
-TRIALS = 150
+TRIALS = 80
+N = 40
 OUTPUTS = {"config.yaml", "solution.npz", "solution_ce.npz", "simulation.json", "trials.npz", "figure2.png", "outcomes.png"}
 
 
@@ -23,15 +24,13 @@ def _run(*args):
 
 @pytest.fixture(scope="module")
 def cheap_config(tmp_path_factory, cache_dir):
-    """The default scene on test_search's grid (its derivatives are compiled once per session), a
-    search of two schedules, one route and no timing stage."""
+    """The default scene, prior, search and world on a coarse grid (tau = 0.075 s, N = 40: still
+    3 s), the receding-horizon policy every 8 steps (0.6 s)."""
     path = tmp_path_factory.mktemp("simulate-config") / "cheap.yaml"
     path.write_text(yaml.safe_dump({
-        "horizon": {"tau": 0.04, "N": 75},
-        "solver": {"verbose": 0, "backend": "numpy"},  # no compiled DDP iteration to build for a few solves
-        "search": {"orders": [["first_gate", "second_gate", "target"]], "lead_times_s": [1.0],
-                   "target_delays_s": [-0.15], "routes": [["through", "through"]], "refine_plans": 0},
-        "simulate": {"trials": TRIALS, "policy": "feedback", "workers": 2},
+        "horizon": {"tau": 0.075, "N": N},
+        "solver": {"verbose": 0},
+        "simulate": {"trials": TRIALS, "policy": "replan", "replan_every": 8, "workers": 2},
         "codegen": {"cache_dir": str(cache_dir)},
     }))
     return path
@@ -40,36 +39,40 @@ def cheap_config(tmp_path_factory, cache_dir):
 @pytest.fixture(scope="module")
 def simulated(cheap_config, tmp_path_factory):
     out = tmp_path_factory.mktemp("simulate") / "run"
-    proc = _run("--config", str(cheap_config), "--out", str(out), "--seed", "3")
+    proc = _run("--config", str(cheap_config), "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     return out, proc
 
 
-def test_outputs_read_back(simulated, cheap_config):
+def _arrays(path):
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def test_outputs_read_back(simulated):
     out, proc = simulated
     assert {p.name for p in out.iterdir()} == OUTPUTS  # and no temporary files
     assert "trials (belief):" in proc.stdout and "trials (certainty equivalent):" in proc.stdout
-    assert "  timing of " not in proc.stdout  # search.refine_plans: 0 runs no timing stage
+    assert f"trials (belief): {TRIALS}/{TRIALS}" in proc.stdout  # progress while the replanned trials run
     report = json.loads((out / "simulation.json").read_text())
-    assert report["settings"]["trials"] == TRIALS and report["settings"]["seed"] == 3
-    assert report["settings"]["policy"] == "feedback" and report["settings"]["N"] == 75
+    assert report["settings"]["trials"] == TRIALS and report["settings"]["seed"] == 0
+    assert report["settings"]["policy"] == "replan" and report["settings"]["N"] == N
     plans = report["plans"]
     assert plans["belief"]["gaze_travel"] > 0.3
     assert [g for g in plans["belief"]["fixation_order"] if g != "start"] == ["right_gate", "left_gate", "target"]
     # the certainty-equivalent search: every converged start ends at the same still-eye plan
     ce = plans["certainty_equivalent"]
-    assert ce["gaze_travel"] < 1e-6 and ce["fixation_order"] == ["start"]
+    assert ce["gaze_travel"] < 1e-6 and ce["fixation_order"] == ["start"] and ce["starts_converged"] > 10
     lo, hi = ce["converged_cost_range"]
     assert hi - lo <= 1e-9 * abs(lo) and ce["plain_start_cost"] == pytest.approx(ce["cost"], rel=1e-9)
-    with np.load(out / "trials.npz") as z:
-        arrays = {k: z[k] for k in z.files}
+    arrays = _arrays(out / "trials.npz")
     nx = 17 + 7  # isotropic belief
-    for pre in ("belief", "ce"):
-        assert arrays[f"{pre}_true_states"].shape == (TRIALS, 76, 17)
-        assert arrays[f"{pre}_beliefs"].shape == (TRIALS, 76, nx)
-        assert arrays[f"{pre}_controls"].shape == (TRIALS, 75, 6)
-        assert arrays[f"{pre}_nees"].shape == (TRIALS, 76)
-        agg = report["planners"]["belief" if pre == "belief" else "certainty_equivalent"]
+    for pre, name in (("belief", "belief"), ("ce", "certainty_equivalent")):
+        assert arrays[f"{pre}_true_states"].shape == (TRIALS, N + 1, 17)
+        assert arrays[f"{pre}_beliefs"].shape == (TRIALS, N + 1, nx)
+        assert arrays[f"{pre}_controls"].shape == (TRIALS, N, 6)
+        assert arrays[f"{pre}_nees"].shape == (TRIALS, N + 1)
+        agg = report["planners"][name]
         assert agg["failure"]["count"] == int((~arrays[f"{pre}_success"]).sum())
         assert agg["collision"]["count"] == int(arrays[f"{pre}_collision"].sum())
         lo, hi = agg["failure"]["ci95"]
@@ -82,23 +85,68 @@ def test_outputs_read_back(simulated, cheap_config):
     assert table["first_only"] == int((~arrays["belief_success"] & arrays["ce_success"]).sum())
 
 
-def test_from_a_run_directory_reuses_its_plans_and_reproduces_the_trials(simulated, cheap_config, tmp_path):
+def test_belief_space_plan_fails_less_often_than_certainty_equivalence(simulated):
+    """The issue's claim on the default scene, in worlds drawn from the planner's prior: the
+    belief-space plan's probability of a collision or a missed gate is lower than the certainty-
+    equivalent plan's, in the same 80 worlds with the same noise (receding horizon, every 0.6 s).
+    The test: McNemar's exact test on the discordant pairs (two-sided p < 0.05) and Newcombe's
+    95% interval of the paired difference below 0."""
+    report = json.loads((simulated[0] / "simulation.json").read_text())
+    failure = report["paired"]["failure"]
+    p_belief = report["planners"]["belief"]["failure"]["p"]
+    p_ce = report["planners"]["certainty_equivalent"]["failure"]["p"]
+    assert p_belief < p_ce
+    assert failure["mcnemar"]["p_two_sided"] < 0.05
+    assert failure["difference_ci95"][1] < 0
+
+
+def test_from_a_run_directory_reuses_its_plans_and_reproduces_its_trials(simulated, cheap_config, tmp_path):
     out, _ = simulated
     again = tmp_path / "again"
-    proc = _run("--config", str(cheap_config), "--from", str(out), "--out", str(again), "--seed", "3",
+    proc = _run("--config", str(cheap_config), "--from", str(out), "--out", str(again), "--trials", "6",
                 "--workers", "1", "--no-figures")
     assert proc.returncode == 0, proc.stderr
     assert "read from" in proc.stdout and "search:" not in proc.stdout
-    with np.load(out / "trials.npz") as a, np.load(again / "trials.npz") as b:
-        for key in ("belief_true_states", "ce_controls", "belief_success", "ce_nees"):
-            np.testing.assert_array_equal(a[key], b[key])
-    other_seed = tmp_path / "seed4"
-    assert _run("--config", str(cheap_config), "--from", str(out), "--out", str(other_seed), "--seed", "4",
-                "--trials", "20", "--policy", "open_loop", "--no-figures").returncode == 0
-    report = json.loads((other_seed / "simulation.json").read_text())
-    assert report["settings"]["policy"] == "open_loop" and report["planners"]["belief"]["trials"] == 20
-    with np.load(out / "trials.npz") as a, np.load(other_seed / "trials.npz") as b:
-        assert not np.array_equal(a["x0_true"][:20], b["x0_true"])
+    first, repeat = _arrays(out / "trials.npz"), _arrays(again / "trials.npz")
+    for key in ("belief_true_states", "belief_controls", "ce_true_states", "ce_nees", "belief_success"):
+        np.testing.assert_array_equal(first[key][:6], repeat[key])  # trial i depends on (seed, i) alone
+
+
+def test_the_table_script_reports_the_run(simulated):
+    proc = subprocess.run([sys.executable, "scripts/closed_loop_table.py", str(simulated[0])], capture_output=True,
+                          text=True, cwd=ROOT, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((simulated[0] / "simulation.json").read_text())
+    rows = proc.stdout.strip().splitlines()
+    assert len(rows) == 3 and rows[2].startswith(f"| run (N = {N}, tau = 0.075) | replan every 8 | {TRIALS} |")
+    assert f"{report['planners']['belief']['failure']['p']:.3f} [" in rows[2]
+    assert f"{report['paired']['failure']['difference']:+.3f} [" in rows[2]
+
+
+@pytest.fixture(scope="module")
+def feedback_run(simulated, cheap_config, tmp_path_factory):
+    out = tmp_path_factory.mktemp("feedback") / "run"
+    proc = _run("--config", str(cheap_config), "--from", str(simulated[0]), "--out", str(out), "--policy", "feedback",
+                "--trials", "400", "--no-figures")
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_other_policies_run_in_the_same_worlds(simulated, feedback_run):
+    report = json.loads((feedback_run / "simulation.json").read_text())
+    assert report["settings"]["policy"] == "feedback" and report["planners"]["belief"]["trials"] == 400
+    first, other = _arrays(simulated[0] / "trials.npz"), _arrays(feedback_run / "trials.npz")
+    np.testing.assert_array_equal(first["x0_true"], other["x0_true"][:TRIALS])
+
+
+@pytest.mark.xfail(strict=True, reason="DDP's local feedback policy u = U + K (b - B) does not carry the belief-space "
+                   "plan's benefit into worlds drawn from the prior (README, Closed loop): the worlds deviate from the "
+                   "plan by ~0.03, ten obstacle sizes (the cost's sqrt(obstacle_variance)), and the gains on the covariance "
+                   "parameters reach ~1e3")
+def test_the_benefit_holds_with_the_feedback_policy_too(feedback_run):
+    report = json.loads((feedback_run / "simulation.json").read_text())
+    failure = report["paired"]["failure"]
+    assert failure["difference_ci95"][1] < 0 and failure["mcnemar"]["p_two_sided"] < 0.05
 
 
 def _one_line_error(proc, *words):

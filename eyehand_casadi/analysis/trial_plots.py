@@ -10,6 +10,8 @@ Both draw on their own Figure (Agg canvas, no pyplot), write each format atomica
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from matplotlib.patches import Ellipse, Polygon, Rectangle
 
@@ -17,7 +19,8 @@ from eyehand_casadi.model import layout
 
 from .plots import HAND_COLOURS, LABEL_COLOURS, new_figure, save_figure
 
-MIN_CLUSTER = 3  # fixations needed for a cluster's ellipse (a covariance of fewer is degenerate)
+MIN_CLUSTER = 3  # fixations needed for a cluster's ellipse (a covariance of fewer is degenerate) ...
+MIN_CLUSTER_FRACTION = 0.05  # ... and at least this fraction of the trials (a stray stop mid-saccade is no cluster)
 CLUSTER_SDS = 2.0  # the paper's fixation ellipses span two SD
 BAND_SDS = 1.0  # the paper's hand bands span one SD
 
@@ -68,9 +71,10 @@ def _draw_panel(ax, panel: dict, half_width: float) -> dict:
     xy = np.asarray(panel["fixation_xy"], dtype=float).reshape(-1, 2)
     labels = np.asarray(panel["fixation_label"]).astype(str)
     ellipses = 0
+    least = max(MIN_CLUSTER, math.ceil(MIN_CLUSTER_FRACTION * states.shape[0]))
     for label, colour in LABEL_COLOURS.items():
         pts = xy[labels == label]
-        if pts.shape[0] < MIN_CLUSTER:
+        if pts.shape[0] < least:
             continue
         centre, width, height, angle = cluster_ellipse(pts)
         ax.add_patch(Ellipse(centre, max(width, 1e-3), max(height, 1e-3), angle=angle, facecolor=colour,
@@ -93,7 +97,7 @@ def plot_figure2(panels: list[dict], half_width: float, path="figure2", formats=
     half_width: the obstacle squares' half-width.  Each panel: the obstacles at their mean true
     position, each hand's trial-mean path with its one-SD band (the SD across trials along the
     path's normal), and per fixation label (left gate, right gate, target, start) with at least
-    MIN_CLUSTER fixations the two-SD ellipse of their positions.
+    MIN_CLUSTER fixations and MIN_CLUSTER_FRACTION of the trials the two-SD ellipse of their positions.
     info: panels [{bands, ellipses, trials}].
     """
     fig = new_figure((5.5 * len(panels), 5.8))
