@@ -137,7 +137,9 @@ simulate:                    # eyehand-simulate: the plan executed in sampled tr
   trials: 1000               # trials per planner (belief space and certainty equivalent, in the same worlds and noise)
   policy: feedback           # open_loop: the planned controls replayed | feedback: DDP's local policy u = U + K (b - B) on the
                              # EKF's belief | replan: re-solve from the belief every replan_every steps (receding horizon)
-  replan_every: 5            # replan: steps between two re-solves (>= 1)
+  replan_every: 15           # replan: steps between two re-solves (>= 1); 15 = 0.3 s at tau 0.02. Every 5 (0.1 s) the re-solved
+                             # belief plans went around a gate in 43 of 100 trials and the benefit over certainty equivalence
+                             # vanished; every 15 or 30 it holds (README, Closed loop)
   workers: 0                 # threads (open_loop, feedback) or processes (replan) for the trials; 0: all cores
 
 world:                       # the true worlds of the trials; the defaults draw them from the planner's own prior
