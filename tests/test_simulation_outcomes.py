@@ -185,10 +185,7 @@ def test_mcnemar_exact_and_the_paired_difference_against_known_tables():
     assert paired["difference_ci95"] == pytest.approx([-0.1186, -0.0046], abs=5e-5)
 
 
-def test_chi_square_quantiles_and_the_nees_band():
-    for p, dof, want in ((0.975, 14, 26.119), (0.025, 14, 5.629), (0.95, 2, 5.991), (0.5, 100, 99.334)):
-        assert oc.chi2_quantile(p, dof) == pytest.approx(want, abs=5e-4)
-    assert oc.chi2_cdf(oc.chi2_quantile(0.3, 14000), 14000) == pytest.approx(0.3, abs=1e-9)
+def test_the_nees_band_tells_a_consistent_filter_from_an_overconfident_one():
     rng = np.random.default_rng(5)
     consistent = oc.nees_summary(rng.chisquare(14, (500, 101)), 14)
     assert consistent["band_per_step"][0] < 14 < consistent["band_per_step"][1]

@@ -30,7 +30,8 @@ Aggregates: proportions with 95% Wilson intervals, means and SDs, lead-time quan
 order frequencies, the NEES against its chi-square band, and for two planners run in the same
 worlds the paired 2 x 2 table with McNemar's exact test and Newcombe's interval for the paired
 difference.  The statistics are a few lines of math (the binomial tail as exact integers, the
-normal quantile from the standard library), so nothing beyond numpy is needed.
+normal quantile from the standard library, the chi-square band of engine.nees_band), so nothing
+beyond numpy is needed.
 """
 from __future__ import annotations
 
@@ -47,6 +48,7 @@ from ..analysis.metrics import GATE_NAMES, gaze_leads, label_point, merge_consec
 from ..model import layout
 from ..model.costs import running_cost, terminal_cost
 from ..problem import EyeHandProblem
+from .engine import nees_band
 
 CONFIDENCE = 0.95
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
@@ -326,36 +328,10 @@ def paired_comparison(first: np.ndarray, second: np.ndarray, confidence: float =
             "mcnemar": mcnemar_exact(b, c)}
 
 
-def chi2_cdf(x: float, dof: int) -> float:
-    """P(X <= x) for X ~ chi-square(dof), dof even: 1 - P(Poisson(x/2) <= dof/2 - 1), the Poisson
-    terms summed in log space (log-sum-exp), so that dof = 14 T for thousands of trials neither
-    overflows nor underflows."""
-    if dof <= 0 or dof % 2:
-        raise ValueError(f"chi2_cdf: an even number of degrees of freedom, got {dof}")
-    if x <= 0:
-        return 0.0
-    lam = 0.5 * x
-    j = np.arange(dof // 2)
-    log_factorial = np.concatenate([[0.0], np.cumsum(np.log(j[1:]))])
-    log_terms = j * math.log(lam) - lam - log_factorial
-    top = log_terms.max()
-    upper = math.exp(top) * float(np.exp(log_terms - top).sum())
-    return min(1.0, max(0.0, 1.0 - upper))
-
-
-def chi2_quantile(p: float, dof: int) -> float:
-    """The p-quantile of chi-square(dof), dof even, by bisection on `chi2_cdf` (to 1e-10 relative)."""
-    lo, hi = 0.0, dof + 40.0 * math.sqrt(dof) + 100.0
-    while hi - lo > 1e-10 * hi:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if chi2_cdf(mid, dof) < p else (lo, mid)
-    return 0.5 * (lo + hi)
-
-
 def nees_summary(nees: np.ndarray, dof: int, confidence: float = CONFIDENCE) -> dict:
     """The filter's consistency: the NEES (T, N+1) of a consistent filter is chi-square(dof) at
     every step, so its mean over T trials lies in [chi2_q(lo, T dof), chi2_q(hi, T dof)] / T with
-    probability `confidence` at each step (dof even: 14, the uncertain coordinates).
+    probability `confidence` at each step (`engine.nees_band`).
 
     Returns the mean over trials and steps, the band of a per-step mean, the fraction of steps
     whose mean lies in it (about `confidence` for a consistent filter; steps are correlated, so it
@@ -364,8 +340,7 @@ def nees_summary(nees: np.ndarray, dof: int, confidence: float = CONFIDENCE) -> 
     nees = np.asarray(nees, dtype=float)
     T = nees.shape[0]
     per_step = nees.mean(axis=0)
-    tail = 0.5 * (1 - confidence)
-    band = [chi2_quantile(tail, T * dof) / T, chi2_quantile(1 - tail, T * dof) / T]
+    band = list(nees_band(T, dof, confidence))
     inside = (per_step >= band[0]) & (per_step <= band[1])
     return {"dof": dof, "trials": T, "mean": float(per_step.mean()), "band_per_step": band,
             "fraction_of_steps_in_band": float(inside.mean()), "per_step_mean": per_step.tolist()}
