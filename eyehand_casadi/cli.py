@@ -16,7 +16,7 @@ import tempfile
 import traceback
 
 from .config import ConfigError
-from .io import OutputError
+from .io import OutputError, one_line
 from .solvers.common import NLP_SOLVERS, SOLVERS
 
 EXIT_OK = 0
@@ -36,11 +36,6 @@ EXIT_CODES_HELP = """exit codes:
 
 output directory: a run is written into a fresh sibling of --out and renamed into place when
 complete; an existing non-empty --out is refused unless --overwrite replaces it."""
-
-
-def one_line(text: str) -> str:
-    """`text` with line breaks and other control characters escaped: a message stays one line."""
-    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in str(text))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -193,6 +188,75 @@ def simulate_main(argv=None) -> int:
                            from_dir=args.from_dir, figures=False if args.no_figures else None)
         print(f"wrote {run.out_dir}/simulation.json, trials.npz, solution.npz, solution_ce.npz, config.yaml")
         return EXIT_OK if run.converged else EXIT_NOT_CONVERGED
+SWEEP_HELP = """exit codes:
+  0  every cell succeeded (solve: converged; compare: the solvers agree)
+  1  some cell failed (its row has status error and the message) or did not converge
+  2  a mistake in the spec, the command line, --out or --scheduler: one line "error: <key>: <what>"
+  3  internal error (a bug): one line "internal error: ..."
+
+outputs (--out, default runs/<spec name>): cells/<label>-<hash>/ (one run directory per cell, written
+whole), table.csv and table.parquet (one row per cell), sweep.json (the spec)."""
+
+
+def _sweep_report_main(argv) -> int:
+    ap = _Parser(prog="eyehand-sweep report", description="Write a sweep's report (the README's tables and galleries).")
+    ap.add_argument("dir", help="the sweep's output directory")
+    ap.add_argument("--docs", action="store_true",
+                    help="also write docs/figures/ and the README's table (between its markers)")
+    ap.add_argument("--readme", default="README.md", help="the README to update with --docs (default README.md)")
+    ap.add_argument("--debug", action="store_true", help="on an internal error, print the traceback")
+    args = ap.parse_args(argv)
+
+    def body():
+        from .sweep.report import write_report
+
+        for line in write_report(args.dir, docs=args.docs, readme=args.readme):
+            print(line)
+        return EXIT_OK
+
+    return _run(args, body)
+
+
+def sweep_main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["report"]:
+        return _sweep_report_main(argv[1:])
+    ap = _Parser(prog="eyehand-sweep", description="Run a sweep of solves (a grid or zip of config overrides, config "
+                 "files, seeds) on dask.distributed; `eyehand-sweep report DIR` writes its report.",
+                 epilog=SWEEP_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("spec", help="the sweep's spec (YAML; see sweeps/ and the README)")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="an existing dask scheduler, tcp://HOST:PORT (default: an embedded LocalCluster)")
+    ap.add_argument("--workers", type=int, default=None, metavar="K",
+                    help="worker processes of the embedded LocalCluster (default: one per core)")
+    ap.add_argument("--out", default=None, help="output directory (default: runs/<spec name>)")
+    ap.add_argument("--resume", action="store_true", help="continue a sweep in --out: skip the cells already complete")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--debug", action="store_true", help="on an internal error, print the traceback")
+    args = ap.parse_args(argv)
+
+    def body():
+        from pathlib import Path
+
+        from .sweep import JOBS, expand, read_spec
+        from .sweep.runner import check_out, sweep_client, run_sweep
+
+        if args.workers is not None and (args.workers < 1 or args.scheduler):
+            raise ConfigError("--workers: expected an integer >= 1, and no --scheduler (the cluster has its workers)")
+        spec = read_spec(args.spec, tuple(JOBS))
+        cells = expand(spec)
+        out = Path(args.out) if args.out else Path("runs") / Path(args.spec).stem
+        check_out(out, args.resume)
+        with sweep_client(args.scheduler, args.workers) as client:
+            res = run_sweep(cells, out, client=client, resume=args.resume, progress=not args.quiet,
+                            spec={"spec": str(Path(args.spec).resolve()), "report": spec.report, "job": spec.job})
+        bad = [r for r in res.rows if not r.get("ok")]
+        print(f"{len(cells)} cells: {len(res.computed)} computed, {len(res.skipped)} complete already, "
+              f"{len(res.failed)} failed; wrote {out}/table.csv, table.parquet, cells/ ({res.wall_time_s:.1f} s)")
+        for r in res.rows:
+            if r.get("status") == "error":
+                print(f"  cell {r['cell']} ({r['label']}): {r['error']}", file=sys.stderr)
+        return EXIT_OK if not bad else EXIT_NOT_CONVERGED
 
     return _run(args, body)
 

@@ -25,6 +25,7 @@ import numpy as np
 import yaml
 
 from .codegen import CodegenOptions
+from .executors import EXECUTORS
 from .model.belief import BELIEFS
 from .model.parameters import LATENCY_MODELS, LATENCY_NORMS, PROPRIOCEPTIVE_CAPS, ModelParameters, Scene
 from .simulation.engine import POLICIES
@@ -208,6 +209,8 @@ SCHEMA: dict[str, Any] = {
         "surrogate": Field("bool"),
         "surrogate_plans": Field("int", lambda n: 1 <= n <= 16, "an integer from 1 to 16"),
         "workers": Field("int", lambda n: 0 <= n <= 1024, "an integer from 0 to 1024 (0: all cores)"),
+        "executor": Field("str", choices=EXECUTORS),
+        "scheduler": Field("null_str"),
     },
     "simulate": {
         "trials": Field("int", lambda n: 1 <= n <= 1_000_000, "an integer from 1 to 1000000 (trials per planner)"),
@@ -566,6 +569,9 @@ def apply_overrides(cfg: dict, overrides: list[str] | tuple[str, ...] | dict = (
         _apply_override(raw, key, value)
     cfg = _validate(raw, SCHEMA)
     _check_scene(cfg)
+    if cfg["search"]["executor"] == "dask" and not cfg["search"]["scheduler"]:
+        raise ConfigError("search.scheduler: expected the dask scheduler's address (tcp://HOST:PORT) "
+                          "for search.executor dask")
     if cfg["search"]["init"] is not None:
         load_init_controls(cfg)
     return cfg

@@ -20,6 +20,11 @@ import numpy as np
 import yaml
 
 
+def one_line(text: str) -> str:
+    """`text` with line breaks and other control characters escaped: a message stays one line."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in str(text))
+
+
 def _umask() -> int:
     umask = os.umask(0)
     os.umask(umask)

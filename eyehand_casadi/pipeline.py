@@ -253,6 +253,53 @@ def local_solver(cfg: dict, problem: EyeHandProblem, name: str | None = None, ve
     return nlp_solver(cfg, problem, name).solve
 
 
+class WorkerSolve:
+    """A picklable U0 -> SolverResult for the search's starts on dask workers: it carries the
+    config, and each worker builds the problem and solver once (the compiled libraries come from
+    the worker's disk cache) and keeps them on its dask Worker object for the later starts.
+    Outside a dask worker it builds them once per object."""
+
+    def __init__(self, cfg: dict, name: str):
+        self.cfg, self.name = copy.deepcopy(cfg), name
+        self.cfg["search"].update(executor="local", workers=1)
+        self._local = None
+
+    def __getstate__(self):
+        return {"cfg": self.cfg, "name": self.name, "_local": None}
+
+    def _solver(self):
+        import json
+
+        try:
+            from distributed import get_worker
+
+            store = get_worker().__dict__.setdefault("eyehand_solvers", {})
+        except (ImportError, ValueError):  # not on a dask worker
+            if self._local is None:
+                self._local = local_solver(self.cfg, build(self.cfg, lambda m: None)[0], self.name, 0, lambda m: None)
+            return self._local
+        key = json.dumps([self.cfg, self.name], sort_keys=True, default=str)
+        if key not in store:
+            problem, _ = build(self.cfg, lambda m: None, print_once())
+            store[key] = local_solver(self.cfg, problem, self.name, 0, lambda m: None, print_once())
+        return store[key]
+
+    def __call__(self, U0: np.ndarray) -> SolverResult:
+        return self._solver()(U0)
+
+
+def search_executor(cfg: dict):
+    """The executor of the search's starts (search.executor): None = forked local processes."""
+    if cfg["search"]["executor"] != "dask":
+        return None
+    from .executors import DaskExecutor, SchedulerError
+
+    try:
+        return DaskExecutor(address=cfg["search"]["scheduler"])
+    except SchedulerError as e:
+        raise config_mod.ConfigError(f"search.scheduler: {e}")
+
+
 class Plan(NamedTuple):
     """What `solve_plan` found: the result, the extra summary fields, the start it used, and the
     whole search (None without one)."""
@@ -267,9 +314,13 @@ def search_plans(cfg: dict, problem: EyeHandProblem, echo=log, warn=warn, init_U
     """The config's search with its local solver; for the full belief with `search.surrogate`, on
     the marginal problem in the isotropic belief first (search.run_surrogate_search)."""
     sc, name = cfg["search"], cfg["solver"]["name"]
-    solve = local_solver(cfg, problem, name, 0, echo, warn)
     if not (sc["surrogate"] and cfg["belief"] == "full"):
-        return run_search(problem, sc, solve, sc["workers"], echo, init_U0)
+        executor = search_executor(cfg)
+        if executor is None:
+            return run_search(problem, sc, local_solver(cfg, problem, name, 0, echo, warn), sc["workers"], echo, init_U0)
+        with executor:  # the starts as tasks of the dask cluster (the surrogate's search stays local)
+            return run_search(problem, sc, WorkerSolve(cfg, name), sc["workers"], echo, init_U0, executor)
+    solve = local_solver(cfg, problem, name, 0, echo, warn)
     stand_in_cfg = {**cfg, "belief": SURROGATE_BELIEF}
     echo(f"search: on the surrogate (the scene's correlations dropped, belief {SURROGATE_BELIEF}), then "
          f"its best {sc['surrogate_plans']} plans re-solved in the full belief")

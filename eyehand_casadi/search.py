@@ -22,17 +22,15 @@ plans, one per order and routes, on the full problem (`search.surrogate`).
 """
 from __future__ import annotations
 
+import functools
 import itertools
-import multiprocessing as mp
-import os
-import pickle
-import queue
 import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 
+from .executors import LocalExecutor
 from .guesses import ORDER_TOKENS, gate_midpoints, hand_paths, initial_guess
 from .model import layout
 from .problem import EyeHandProblem
@@ -190,82 +188,25 @@ def _timed_solve(solve: Callable[[np.ndarray], SolverResult], U0: np.ndarray) ->
     return res
 
 
-def _worker(solve, jobs, results):
-    """A forked worker: solves the jobs (i, U0) until None, putting (i, result, error) back.
-
-    `solve` reaches the worker as an argument of the forked process (inherited, never pickled:
-    CasADi functions loaded from a compiled library cannot be pickled), so nothing is kept at
-    module level."""
-    for i, U0 in iter(jobs.get, None):
-        try:
-            results.put((i, _timed_solve(solve, U0), None))
-        except Exception as e:  # sent back and raised in the parent
-            results.put((i, None, sendable(e)))
-
-
-def sendable(e: Exception) -> Exception:
-    """e itself if it pickles (to be sent from a worker process and raised in the parent), else a
-    RuntimeError with its type and message."""
-    try:
-        pickle.dumps(e)
-        return e
-    except Exception:
-        return RuntimeError(f"{type(e).__name__}: {e}")
-
-
 class StartRunner:
-    """Solves lists of starts with one local solver (e.g. a solver object's bound `solve`) on
-    `workers` forked processes (0 = all cores; 1 = in this process), started at the first list
-    and kept for the whole search, so that the search's many small stages do not fork again."""
+    """Solves lists of starts with one local solver (e.g. a solver object's bound `solve`) through
+    an executor (eyehand_casadi/executors.py): by default forked processes, `workers` of them
+    (0 = all cores; 1 = in this process), started at the first list and kept for the whole search,
+    so that the search's many small stages do not fork again.  With a DaskExecutor the starts are
+    tasks of a cluster and `solve` must be picklable (pipeline.WorkerSolve)."""
 
-    def __init__(self, solve: Callable[[np.ndarray], SolverResult], workers: int = 0):
+    def __init__(self, solve: Callable[[np.ndarray], SolverResult], workers: int = 0, executor=None):
         self.solve = solve
-        self.workers = workers or os.cpu_count() or 1
-        if "fork" not in mp.get_all_start_methods():
-            self.workers = 1
-        self._procs: list = []
-
-    def _start(self):
-        ctx = mp.get_context("fork")
-        self._jobs, self._results = ctx.Queue(), ctx.Queue()
-        self._procs = [ctx.Process(target=_worker, args=(self.solve, self._jobs, self._results), daemon=True)
-                       for _ in range(self.workers)]
-        for p in self._procs:
-            p.start()
+        self._own = executor is None
+        self.executor = LocalExecutor(workers) if executor is None else executor
+        self._timed = functools.partial(_timed_solve, solve)  # one object: the executor keeps its workers
 
     def solve_all(self, starts: list[Start]) -> list[SolverResult]:
-        if self.workers <= 1 or len(starts) <= 1:
-            return [_timed_solve(self.solve, s.U0) for s in starts]
-        if not self._procs:
-            self._start()
-        for i, s in enumerate(starts):
-            self._jobs.put((i, s.U0))
-        done: dict[int, SolverResult] = {}
-        while len(done) < len(starts):
-            try:
-                i, res, err = self._results.get(timeout=1.0)
-            except queue.Empty:
-                dead = [p.exitcode for p in self._procs if p.exitcode not in (None, 0)]
-                if dead:
-                    self.close()
-                    raise RuntimeError(f"a search worker died (exit code {dead[0]})")
-                continue
-            if err is not None:
-                self.close()
-                raise err
-            done[i] = res
-        return [done[i] for i in range(len(starts))]
+        return self.executor.map(self._timed, [s.U0 for s in starts])
 
     def close(self):
-        for p in self._procs:
-            if p.is_alive():
-                self._jobs.put(None)
-        for p in self._procs:
-            p.join(timeout=5)
-            if p.is_alive():
-                p.terminate()
-                p.join()
-        self._procs = []
+        if self._own:
+            self.executor.close()
 
     def __enter__(self):
         return self
@@ -350,10 +291,12 @@ class Search:
 
 
 def run_search(problem: EyeHandProblem, search_cfg: dict, solve: Callable[[np.ndarray], SolverResult],
-               workers: int = 0, echo=print, init_U0: np.ndarray | None = None) -> SearchResult:
-    """The three-stage search (module docstring); the best plan is the cheapest converged one."""
+               workers: int = 0, echo=print, init_U0: np.ndarray | None = None, executor=None) -> SearchResult:
+    """The three-stage search (module docstring); the best plan is the cheapest converged one.
+    The starts run on `executor` (eyehand_casadi/executors.py) when given, else on `workers`
+    forked processes."""
     t0 = time.perf_counter()
-    with StartRunner(solve, workers) as runner:
+    with StartRunner(solve, workers, executor) as runner:
         search = Search(problem, search_cfg, runner, echo)
         stage1 = search.solve(build_starts(problem, search_cfg, init_U0))
         scheduled = [i for i in stage1 if search.starts[i].schedule] or stage1

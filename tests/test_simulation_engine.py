@@ -13,12 +13,13 @@ import pytest
 
 from eyehand_casadi import config as config_mod
 from eyehand_casadi.codegen import CodegenOptions
+from eyehand_casadi.executors import LocalExecutor
 from eyehand_casadi.pipeline import build, ddp_solver
 from eyehand_casadi.problem import build_problem
 from eyehand_casadi.search import build_starts
 from eyehand_casadi.simulation import (TrialPlan, as_plan, mean_plan, nees_band, reference_trials, sample_worlds,
                                        simulate_trials, zero_noise_worlds)
-from eyehand_casadi.simulation.engine import ForkedProcesses, TrialEngine, trial_step
+from eyehand_casadi.simulation.engine import TrialEngine, trial_step
 from eyehand_casadi.simulation.reference import NumpyTrialModel
 
 
@@ -168,7 +169,7 @@ def test_results_do_not_depend_on_workers_chunks_or_blocks(setup):
     worlds = sample_worlds(problem, 70, seed=4)
     base = TrialEngine(problem, codegen, workers=1).run(plan, "feedback", worlds)
     for workers, chunk, block, executor in ((2, None, 50, None), (1, 23, 50, None), (2, 9, 7, None),
-                                            (1, 30, 50, ForkedProcesses(2))):
+                                            (1, 30, 50, LocalExecutor(2))):
         other = TrialEngine(problem, codegen, workers=workers, block=block).run(plan, "feedback", worlds, chunk=chunk,
                                                                                executor=executor)
         for name in ("true_states", "beliefs", "controls", "nees"):

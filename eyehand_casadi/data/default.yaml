@@ -132,6 +132,8 @@ search:                      # the outer search for the task's optimum (README, 
                              # plans in the full belief, warm-started (README, correlated uncertainty)
   surrogate_plans: 3         # how many of the surrogate's best plans (one per order and routes) are re-solved in full
   workers: 0                 # processes; 0: all cores
+  executor: local            # where the starts run: local (forked processes, `workers`) or dask (the cluster at `scheduler`)
+  scheduler: null            # the dask scheduler's address, tcp://HOST:PORT (README, sweeps), for executor dask
 
 simulate:                    # eyehand-simulate: the plan executed in sampled true worlds (README, Closed loop)
   trials: 1000               # trials per planner (belief space and certainty equivalent, in the same worlds and noise)

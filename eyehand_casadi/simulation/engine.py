@@ -43,7 +43,7 @@ times; `simulate_trials` builds one per call.
 info["gains"]); one is built per remaining horizon and reused for every trial (its ocp.x0 is set to
 the trial's belief before each solve).  `executor`: an object with `map(fn, items) -> list` (order
 kept); None: threads in the generated map (open_loop, feedback) or forked local processes
-(replan, `ForkedProcesses`); `chunk`: trials per executor item.  The functions handed to `map`
+(replan, `executors.LocalExecutor`); `chunk`: trials per executor item.  The functions handed to `map`
 are closures over the engine (fine for forked processes; an executor that pickles its functions,
 e.g. dask, cannot take them yet).  The results do not depend on workers, chunk, block or executor
 (tested).
@@ -52,8 +52,6 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import ThreadPoolExecutor
-import multiprocessing as mp
-import queue
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from statistics import NormalDist
@@ -62,13 +60,13 @@ import casadi as ca
 import numpy as np
 
 from ..codegen import CodegenOptions, compile_functions
+from ..executors import LocalExecutor
 from ..model import layout
 from ..model.belief import _forward_substitution
 from ..model.dynamics import mean_step
 from ..model.observation import observation_variances
 from ..ocp import OptimalControlProblem, batched_functions
 from ..problem import EyeHandProblem, belief_step
-from ..search import sendable
 from ..solvers.common import DDPOptions
 from ..solvers.ddp import DDPSolver
 from .reference import NumpyTrialModel, numpy_segment, process_noise_root
@@ -441,58 +439,6 @@ def _replan(problem: EyeHandProblem, plan: TrialPlan, worlds: TrialWorlds, runne
 # ------------------------------------------------------------------------------------------------
 # Workers
 # ------------------------------------------------------------------------------------------------
-def _fork_worker(fn, jobs, results):
-    """A forked worker: runs fn on the jobs (i, item) until None.  `fn` is inherited with the
-    process (never pickled: compiled CasADi functions do not pickle)."""
-    for i, item in iter(jobs.get, None):
-        try:
-            results.put((i, fn(item), None))
-        except Exception as e:  # sent back and raised in the parent
-            results.put((i, None, sendable(e)))
-
-
-class ForkedProcesses:
-    """An executor of `workers` forked local processes: map(fn, items) -> list, order kept."""
-
-    def __init__(self, workers: int):
-        self.workers = workers if "fork" in mp.get_all_start_methods() else 1
-
-    def map(self, fn, items) -> list:
-        items = list(items)
-        if self.workers <= 1 or len(items) <= 1:
-            return [fn(item) for item in items]
-        ctx = mp.get_context("fork")
-        jobs, results = ctx.Queue(), ctx.Queue()
-        procs = [ctx.Process(target=_fork_worker, args=(fn, jobs, results), daemon=True)
-                 for _ in range(min(self.workers, len(items)))]
-        for p in procs:
-            p.start()
-        for i, item in enumerate(items):
-            jobs.put((i, item))
-        for _ in procs:
-            jobs.put(None)
-        done: dict[int, object] = {}
-        try:
-            while len(done) < len(items):
-                try:
-                    i, out, err = results.get(timeout=1.0)
-                except queue.Empty:
-                    dead = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
-                    if dead:
-                        raise RuntimeError(f"a trial worker died (exit code {dead[0]})")
-                    continue
-                if err is not None:
-                    raise err
-                done[i] = out
-        finally:
-            for p in procs:
-                p.join(timeout=5)
-                if p.is_alive():
-                    p.terminate()
-                    p.join()
-        return [done[i] for i in range(len(items))]
-
-
 def _chunks(T: int, size: int) -> list[slice]:
     return [slice(a, min(a + size, T)) for a in range(0, T, size)]
 
@@ -562,10 +508,12 @@ class TrialEngine:
             parts = executor.map(run, _chunks(T, size)) if executor is not None else [run(sl) for sl in _chunks(T, size)]
             return _batch(parts, policy)
         size = chunk or math.ceil(T / (self.workers if executor is None else 1))
-        pool = executor if executor is not None else ForkedProcesses(self.workers)
-        parts = pool.map(lambda sl: _replan(self.problem, plan, worlds.subset(sl), self.serial_runner, self.replanner,
-                                            replan_every), _chunks(T, size))
-        return _batch(parts, policy)
+        run = lambda sl: _replan(self.problem, plan, worlds.subset(sl), self.serial_runner, self.replanner,  # noqa: E731
+                                 replan_every)
+        if executor is not None:
+            return _batch(executor.map(run, _chunks(T, size)), policy)
+        with LocalExecutor(self.workers) as pool:
+            return _batch(pool.map(run, _chunks(T, size)), policy)
 
 
 def simulate_trials(problem: EyeHandProblem, plan, policy: str, worlds: TrialWorlds, *, replan_every: int = 5,

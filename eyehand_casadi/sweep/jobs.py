@@ -1,0 +1,69 @@
+"""The job of a sweep's cell: a function (config, options, write_dir) -> the row's result fields.
+
+Each job writes its run's files into `write_dir` (the usual summary.json, solution.npz,
+config.yaml, ...) through the same pipeline step as its command, and returns the fields of the
+cell's row (status, cost and the behaviour metrics); an exception is the cell's error.  A new job
+is one entry of JOBS:
+
+- `solve`: pipeline.run_solve (eyehand-solve);
+- `compare`: pipeline.run_compare (eyehand-compare); options `solvers` (default [ipopt]), `cold`;
+- `simulate`: the closed-loop trials (issue 10's pipeline.run_simulate): one entry here,
+  `"simulate": simulate_job`, once that step is on main.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..config import ConfigError
+
+
+def _silent(msg: str):
+    pass
+
+
+def solve_fields(summary: dict) -> dict:
+    """The row fields of a solve's summary.json: status, cost and the behaviour metrics."""
+    lead = summary.get("gaze_lead_s") or {}
+    speed = summary.get("hand_speed_between_obstacles") or {}
+    gates = summary.get("gates_passed") or {}
+    terminal = summary.get("terminal_error") or {}
+    from ..solvers.result import CONVERGED_STATUSES
+
+    row = {"status": summary.get("status"), "ok": summary.get("status") in CONVERGED_STATUSES, "cost": summary.get("cost"), "iterations": summary.get("iterations"),
+           "fixation_order": ">".join(summary.get("fixation_order") or []),
+           "saccades": summary.get("saccades"), "pursuit_fraction": summary.get("pursuit_fraction"),
+           "gates_passed": all(gates.values()) if gates else None,
+           "terminal_error": max(terminal.values()) if terminal else None,
+           "min_obstacle_distance": (summary.get("min_obstacle_distance") or {}).get("value")}
+    for g in ("left", "right"):
+        row[f"lead_{g}_s"] = (lead.get(g) or {}).get("lead_s")
+        row[f"speed_ratio_{g}"] = (speed.get(g) or {}).get("ratio")
+    plain = [s["cost"] for s in summary.get("starts", []) if s.get("name") == "plain"]
+    row["still_eye_cost"] = plain[0] if plain else None
+    return row
+
+
+def solve_job(cfg: dict, options: dict, write_dir: Path) -> dict:
+    from ..pipeline import run_solve
+
+    if options:
+        raise ConfigError(f"options.{next(iter(options))}: unknown option of the job solve (it has none)")
+    return solve_fields(run_solve(cfg, None, echo=_silent, write_dir=write_dir).summary)
+
+
+def compare_job(cfg: dict, options: dict, write_dir: Path) -> dict:
+    from ..pipeline import check_compare_config, run_compare
+
+    unknown = [k for k in options if k not in ("solvers", "cold")]
+    if unknown:
+        raise ConfigError(f"options.{unknown[0]}: unknown option of the job compare; expected solvers, cold")
+    check_compare_config(cfg)
+    report = run_compare(cfg, None, solvers=tuple(options.get("solvers", ("ipopt",))),
+                         cold=bool(options.get("cold", True)), echo=_silent, write_dir=write_dir)
+    return {"status": "agree" if report.get("agree") else "disagree", "ok": bool(report.get("agree")), "agree": bool(report.get("agree")),
+            "cost": (report.get("ddp") or {}).get("cost"), "cost_rel_diff": report.get("cost_rel_diff"),
+            "max_abs_du": report.get("max_abs_du"), "max_abs_dx": report.get("max_abs_dx")}
+
+
+JOBS = {"solve": solve_job, "compare": compare_job}
+# "simulate": the closed-loop trials, once issue 10's pipeline.run_simulate is on main.

@@ -1,0 +1,226 @@
+"""A sweep's spec (YAML) and its cells.
+
+    job: solve                 # solve | compare | simulate (the registry of eyehand_casadi/sweep/jobs.py)
+    options: {}                # the job's options (compare: solvers, cold)
+    base: ../configs/default.yaml   # the config of every cell (relative to the spec; null: the packaged defaults)
+    configs:                   # or: one cell base per config file (scenes, regimes); globs allowed;
+      - ../configs/scenes/[0-9][0-9]_*.yaml   # an entry may be {name: scene_03, path: FILE}
+    set: [horizon.tau=0.075]   # --set overrides of every cell (a list of texts or a mapping)
+    axes:                      # --set-style axes: a dotted key and its values
+      model.sigma_h: [0.001, 0.01]
+      horizon.N: [40, 75]
+    combine: grid              # grid (every combination) or zip (the i-th value of every axis)
+    seeds: [0, 1]              # an axis over the config's `seed`
+    report: scenes             # the report of `eyehand-sweep report` (scenes | regimes), optional
+
+The cells are configs x (axes, grid or zipped) x seeds.  A cell's config is the config file with
+`solver.verbose=0`, `output.figures=false`, `search.workers=1` (a cell runs on one core: the
+sweep's parallelism is its cells), then `set`, then its axis values and seed; it is validated
+here, before anything runs.  A cell is identified by the hash of its job, options and resolved
+config (without `output`): `--resume` skips the cells whose hash has a complete run.
+"""
+from __future__ import annotations
+
+import copy
+import glob
+import hashlib
+import itertools
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from .. import config as config_mod
+from ..config import ConfigError
+
+SPEC_KEYS = ("job", "options", "base", "configs", "set", "axes", "combine", "seeds", "report")
+COMBINE = ("grid", "zip")
+REPORTS = ("scenes", "regimes", "dense")
+CELL_DEFAULTS = {"solver.verbose": 0, "output.figures": False, "search.workers": 1}
+MAX_CELLS = 100_000
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of a sweep: its index, label, the values of its axes, job, options and config."""
+
+    index: int
+    label: str
+    values: dict = field(repr=False)     # axis -> value (with `config` and `seed` when swept)
+    job: str
+    options: dict = field(repr=False)
+    config: dict = field(repr=False)     # resolved and validated
+    key: str = ""                        # sha256 of job, options and config (without output)
+
+    @property
+    def dir_name(self) -> str:
+        safe = re.sub(r"[^A-Za-z0-9._=+-]+", "_", self.label)[:80].strip("_") or "cell"
+        return f"{safe}-{self.key[:10]}"
+
+
+@dataclass
+class SweepSpec:
+    path: Path | None
+    job: str
+    options: dict
+    configs: list[tuple[str, str | None]]  # (name, path or None for the packaged defaults)
+    overrides: list[tuple[str, object]]
+    axes: dict[str, list]
+    combine: str
+    seeds: list[int] | None
+    report: str | None
+
+
+def cell_key(job: str, options: dict, cfg: dict) -> str:
+    body = {"job": job, "options": options, "config": {k: v for k, v in cfg.items() if k != "output"}}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _pairs(value, key: str) -> list[tuple[str, object]]:
+    """`set` as (dotted key, value) pairs: a list of KEY=VALUE texts or a mapping."""
+    if value is None:
+        return []
+    if isinstance(value, dict):
+        return [(str(k), v) for k, v in value.items()]
+    if isinstance(value, list) and all(isinstance(t, str) for t in value):
+        return [config_mod.parse_override(t) for t in value]
+    raise ConfigError(f"{key}: expected a list of KEY=VALUE texts or a mapping of dotted keys to values")
+
+
+def _config_entries(value, here: Path) -> list[tuple[str, str | None]]:
+    if not isinstance(value, list) or not value:
+        raise ConfigError("configs: expected a non-empty list of config files (globs allowed)")
+    out = []
+    for i, entry in enumerate(value):
+        if isinstance(entry, dict) and set(entry) <= {"name", "path"} and isinstance(entry.get("name"), str):
+            path = entry.get("path")
+            out.append((entry["name"], None if path is None else str(here / str(path))))
+            continue
+        if not isinstance(entry, str):
+            raise ConfigError(f"configs[{i}]: expected a file name, a glob or {{name: NAME, path: FILE}}")
+        matches = sorted(glob.glob(str(here / entry)))
+        if not matches:
+            raise ConfigError(f"configs[{i}]: no config file matches {entry!r} (relative to {here})")
+        out += [(Path(m).stem, m) for m in matches]
+    return out
+
+
+def _axes(value) -> dict[str, list]:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ConfigError("axes: expected a mapping of dotted config keys to lists of values")
+    for key, values in value.items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"axes.{key}: expected a non-empty list of values")
+    return {str(k): v for k, v in value.items()}
+
+
+def _choice(raw: dict, key: str, choices, default):
+    value = raw.get(key, default)
+    if value not in choices:
+        raise ConfigError(f"{key}: expected one of {', '.join(map(str, choices))}, got {value!r}")
+    return value
+
+
+def parse_spec(raw, path: Path | None = None, jobs=()) -> SweepSpec:
+    """The spec of a mapping read from `path` (relative file names are relative to its folder)."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"spec: expected a mapping of {', '.join(SPEC_KEYS)}, got {type(raw).__name__}")
+    unknown = [k for k in raw if k not in SPEC_KEYS]
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: unknown key of a sweep spec; expected one of {', '.join(SPEC_KEYS)}")
+    here = path.parent if path is not None else Path(".")
+    job = _choice(raw, "job", jobs, "solve")
+    options = raw.get("options") or {}
+    if not isinstance(options, dict):
+        raise ConfigError("options: expected a mapping of the job's options")
+    if "configs" in raw:
+        configs = _config_entries(raw["configs"], here)
+    else:
+        base = raw.get("base")
+        configs = [(Path(str(base)).stem if base else "default", str(here / str(base)) if base else None)]
+    seeds = raw.get("seeds")
+    if seeds is not None and (not isinstance(seeds, list) or not seeds
+                              or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**32 for s in seeds)):
+        raise ConfigError("seeds: expected a non-empty list of integers from 0 to 2**32 - 1")
+    report = raw.get("report")
+    if report is not None:
+        _choice(raw, "report", REPORTS, None)
+    return SweepSpec(path, job, options, configs, _pairs(raw.get("set"), "set"), _axes(raw.get("axes")),
+                     _choice(raw, "combine", COMBINE, "grid"), seeds, report)
+
+
+def read_spec(path: str | Path, jobs=()) -> SweepSpec:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"spec {path}: cannot read it ({getattr(e, 'strerror', None) or e})")
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        raise ConfigError(f"spec {path}: not valid YAML" + (f" at line {mark.line + 1}" if mark else ""))
+    return parse_spec(raw, path, jobs)
+
+
+def _combinations(spec: SweepSpec) -> list[dict]:
+    keys = list(spec.axes)
+    if spec.combine == "zip":
+        lengths = {len(v) for v in spec.axes.values()}
+        if len(lengths) > 1:
+            raise ConfigError("combine: zip needs axes of one length; got lengths "
+                              + ", ".join(f"{k} {len(v)}" for k, v in spec.axes.items()))
+        rows = zip(*spec.axes.values())
+    else:
+        rows = itertools.product(*spec.axes.values())
+    return [dict(zip(keys, r)) for r in rows]
+
+
+def _apply(cfg: dict, pairs, prefix: str = "") -> dict:
+    for key, value in pairs:
+        try:
+            cfg = config_mod.apply_overrides(cfg, {key: value})
+        except ConfigError as e:
+            raise ConfigError(f"{prefix}{e}")
+    return cfg
+
+
+def _label(name: str, n_configs: int, values: dict, seed) -> str:
+    parts = [name] if n_configs > 1 or not values else []
+    parts += [f"{k.rsplit('.', 1)[-1]}={v}" for k, v in values.items()]
+    if seed is not None:
+        parts.append(f"seed={seed}")
+    return ",".join(parts) or name
+
+
+def expand(spec: SweepSpec) -> list[Cell]:
+    """The cells of a spec, each config resolved and validated (ConfigError names the key)."""
+    combos = _combinations(spec)
+    seeds = spec.seeds if spec.seeds is not None else [None]
+    n = len(spec.configs) * len(combos) * len(seeds)
+    if n > MAX_CELLS:
+        raise ConfigError(f"axes: expected at most {MAX_CELLS} cells, got {n}")
+    cells = []
+    for name, path in spec.configs:
+        try:
+            base = config_mod.load_config(path, CELL_DEFAULTS)
+        except ConfigError as e:
+            raise ConfigError(f"configs: {name}: {e}")
+        base = _apply(base, spec.overrides, "set: ")
+        for values in combos:
+            with_axes = _apply(base, values.items(), "axes.")
+            for seed in seeds:
+                cfg = with_axes if seed is None else _apply(with_axes, [("seed", seed)], "seeds: ")
+                cfg = copy.deepcopy(cfg)
+                swept = dict(values)
+                if len(spec.configs) > 1:
+                    swept = {"config": name, **swept}
+                if seed is not None:
+                    swept["seed"] = seed
+                cells.append(Cell(len(cells), _label(name, len(spec.configs), values, seed), swept,
+                                  spec.job, dict(spec.options), cfg, cell_key(spec.job, spec.options, cfg)))
+    return cells

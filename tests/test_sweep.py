@@ -1,0 +1,183 @@
+"""eyehand-sweep on a LocalCluster of 2 workers at cheap settings (tau 0.075, N 40, no search):
+rows equal to the cells run one by one, a worker killed mid-sweep, --resume after an
+interruption, a failing cell, the dask executor of the search, and bad input."""
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from eyehand_casadi.cli import sweep_main
+from eyehand_casadi.executors import DaskExecutor, LocalExecutor
+from eyehand_casadi.sweep import JOBS, expand, parse_spec, run_cell, run_sweep
+from eyehand_casadi.sweep.table import read_table
+
+CHEAP = ["horizon.tau=0.075", "horizon.N=40", "search.enabled=false"]
+VOLATILE = ("time_s", "host", "pid")  # where and how long: the only fields that differ between runs
+
+
+@pytest.fixture(scope="module")
+def cheap(cache_dir):
+    """The cheap settings with the session's codegen cache (the workers compile nothing twice)."""
+    return CHEAP + [f"codegen.cache_dir={cache_dir}"]
+
+
+@pytest.fixture(scope="module")
+def client(cheap):
+    from distributed import Client
+
+    from eyehand_casadi.pipeline import build
+    from eyehand_casadi.config import load_config
+    from eyehand_casadi.sweep.runner import local_cluster
+
+    build(load_config(None, cheap), echo=lambda m: None)  # the libraries once, before the workers start
+    with local_cluster(2) as cluster, Client(cluster, set_as_default=False) as c:
+        yield c
+
+
+def cells_of(raw: dict):
+    return expand(parse_spec(raw, None, tuple(JOBS)))
+
+
+def grid(cheap, targets=((0.5, 0.9), (0.45, 0.92)), iterations=(4, 300)):
+    return {"job": "solve", "set": cheap,
+            "axes": {"scene.target": [list(t) for t in targets], "solver.max_iterations": list(iterations)}}
+
+
+def stable(row: dict) -> dict:
+    return {k: v for k, v in row.items() if k not in VOLATILE}
+
+
+def test_a_grid_gives_the_rows_of_its_cells_run_one_by_one(client, cheap, tmp_path):
+    cells = cells_of(grid(cheap))
+    assert len(cells) == 4
+    res = run_sweep(cells, tmp_path / "sweep", client=client, progress=False)
+    alone = [run_cell(c).row for c in cells]
+    assert [stable(r) for r in res.rows] == [stable(r) for r in alone]
+    assert {r["status"] for r in res.rows} == {"converged", "max_iterations"}  # the axis mattered
+    table = read_table(tmp_path / "sweep")
+    assert list(table["cell"]) == [0, 1, 2, 3]
+    assert list(table["solver.max_iterations"]) == [4, 300, 4, 300]
+    np.testing.assert_array_equal(table["cost"].to_numpy(), [r["cost"] for r in alone])
+    for c in cells:  # a run directory per cell, the usual files
+        d = tmp_path / "sweep" / "cells" / c.dir_name
+        assert {"summary.json", "solution.npz", "config.yaml", "cell.json"} <= {p.name for p in d.iterdir()}
+
+
+def test_a_worker_killed_mid_sweep_still_leaves_every_row_complete(client, cheap, tmp_path):
+    cells = cells_of(grid(cheap, targets=((0.5, 0.9), (0.45, 0.92), (0.55, 0.88)), iterations=(300, 301)))
+    pids = client.run(os.getpid)
+    killed, lost = [], []
+
+    def kill_a_busy_worker(cell, row):
+        if killed:
+            return
+        busy = {w: keys for w, keys in client.processing().items() if keys and w in pids}
+        if busy:
+            worker, keys = next(iter(busy.items()))
+            killed.append(pids[worker])
+            lost.extend(int(str(k).split("-")[1]) for k in keys)  # task keys are cell-<index>-<hash>
+            os.kill(pids[worker], signal.SIGKILL)
+
+    res = run_sweep(cells, tmp_path / "sweep", client=client, progress=False, on_result=kill_a_busy_worker)
+    assert killed, "no worker was busy after the first cell"
+    assert [r["status"] for r in res.rows] == ["converged"] * 6
+    assert lost and all(res.rows[i]["pid"] != killed[0] for i in lost)  # rerun elsewhere
+    assert killed[0] not in client.run(os.getpid).values()  # the nanny started a new process
+    assert sorted(res.computed) == list(range(6))
+
+
+def test_resume_after_an_interruption_computes_only_the_missing_cells(client, cheap, tmp_path):
+    cells = cells_of(grid(cheap))
+    first = []
+
+    def interrupt_after_two(cell, row):
+        first.append(cell.index)
+        if len(first) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(cells, tmp_path / "sweep", client=client, progress=False, on_result=interrupt_after_two)
+    table = read_table(tmp_path / "sweep")
+    assert sorted(table["status"] == "pending") == [False, False, True, True]
+    again = run_sweep(cells, tmp_path / "sweep", client=client, progress=False, resume=True)
+    assert sorted(again.skipped) == sorted(first)
+    assert sorted(again.computed) == sorted(set(range(4)) - set(first))
+    assert all(r["status"] in ("converged", "max_iterations") for r in again.rows)
+    third = run_sweep(cells, tmp_path / "sweep", client=client, progress=False, resume=True)
+    assert third.computed == [] and [stable(r) for r in third.rows] == [stable(r) for r in again.rows]
+
+
+def test_a_failing_cell_is_a_row_with_its_error_and_the_rest_go_on(client, cheap, tmp_path):
+    raw = {"job": "solve", "set": cheap, "combine": "zip",
+           "axes": {"solver.name": ["ddp", "ipopt", "ddp"],
+                    "nlp.warm_start": [None, str(tmp_path / "missing.npz"), None],
+                    "scene.target": [[0.5, 0.9], [0.5, 0.9], [0.45, 0.92]]}}
+    res = run_sweep(cells_of(raw), tmp_path / "sweep", client=client, progress=False)
+    assert [r["status"] for r in res.rows] == ["converged", "error", "converged"]
+    assert res.rows[1]["error"].startswith("nlp.warm_start:") and "not found" in res.rows[1]["error"]
+    assert res.failed == [1]
+    failed_dir = tmp_path / "sweep" / "cells" / cells_of(raw)[1].dir_name
+    assert (failed_dir / "traceback.txt").is_file()
+
+
+def test_the_dask_executor_keeps_order_and_the_search_gives_the_local_result(client, cheap):
+    from eyehand_casadi.config import load_config
+    from eyehand_casadi.pipeline import WorkerSolve, build, local_solver
+    from eyehand_casadi.search import run_search
+
+    ex = DaskExecutor(client=client)
+    assert ex.map(abs, [-3, 2, -1, 0]) == [3, 2, 1, 0]
+    with LocalExecutor(2) as local:
+        assert local.map(abs, [-3, 2, -1, 0]) == [3, 2, 1, 0]
+    cfg = load_config(None, cheap + ["search.enabled=true", "search.lead_times_s=[1.0]", "search.target_delays_s=[0.0]",
+                                     "search.routes=[[through, through]]", "search.refine_plans=0"])
+    problem, _ = build(cfg, echo=lambda m: None)
+    local = run_search(problem, cfg["search"], local_solver(cfg, problem), 1, echo=lambda m: None)
+    remote = run_search(problem, cfg["search"], WorkerSolve(cfg, "ddp"), echo=lambda m: None, executor=ex)
+    assert [s.name for s in remote.starts] == [s.name for s in local.starts]
+    assert [r.cost for r in remote.results] == [r.cost for r in local.results]
+
+
+def run_cli(argv, capsys) -> tuple[int, str]:
+    code = sweep_main(argv)
+    return code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("raw, message", [
+    ({"axes": {"model.sigma_q": [0.1]}}, "error: axes.model.sigma_q: unknown key"),
+    ({"axes": {"horizon.N": []}}, "error: axes.horizon.N: expected a non-empty list of values"),
+    ({"axes": {"horizon.N": [40, -3]}}, "error: axes.horizon.N: expected an integer"),
+    (["horizon.N=40"], "error: spec: expected a mapping"),
+    ({"job": "dance"}, "error: job: expected one of"),
+    ({"shape": "grid"}, "error: shape: unknown key of a sweep spec"),
+    ({"combine": "zip", "axes": {"horizon.N": [40, 50], "seed": [1]}}, "error: combine: zip needs axes of one length"),
+])
+def test_bad_specs_are_one_line_errors_with_exit_2(raw, message, tmp_path, capsys):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(yaml.safe_dump(raw))
+    code, err = run_cli([str(spec), "--out", str(tmp_path / "out")], capsys)
+    assert code == 2 and err.startswith(message) and err.count("\n") == 1, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_unreachable_scheduler_is_a_one_line_error_within_seconds(tmp_path, capsys):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(yaml.safe_dump({"set": CHEAP}))
+    t0 = time.perf_counter()
+    code, err = run_cli([str(spec), "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path / "out")], capsys)
+    assert time.perf_counter() - t0 < 15
+    assert code == 2 and err.startswith("error: --scheduler: cannot reach the dask scheduler") and err.count("\n") == 1
+
+
+def test_an_earlier_sweep_is_not_overwritten_without_resume(tmp_path, capsys):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(yaml.safe_dump({"set": CHEAP}))
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "table.csv").write_text("x\n")
+    code, err = run_cli([str(spec), "--out", str(tmp_path / "out")], capsys)
+    assert code == 2 and err.startswith("error: --out:") and "--resume" in err
