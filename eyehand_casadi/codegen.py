@@ -9,7 +9,9 @@ Safety of the cache: a library is built in a private temporary directory and mov
 with os.replace (atomic on one file system), and its SHA-256 is recorded in a manifest written
 the same way after it.  A cached library is used only when its manifest exists and its hash
 matches, so neither a build killed midway nor two processes building at once can leave a broken
-library that is later loaded; a library that fails the check or fails to load is rebuilt.
+library that is later loaded; a library that fails the check or fails to load is rebuilt.  Two
+processes that want the same key at once (two dask workers of one machine) take turns through a
+lock file (`build_lock`): the second loads what the first built.
 A fresh library is loaded and evaluated against the symbolic functions before it is published,
 so a compiler that "succeeds" without building one (`/bin/true`, `-E`) is never cached.  With no
 working compiler or any failure of the build, the symbolic functions are returned with a
@@ -17,6 +19,7 @@ one-line warning.  Build directories and temporary files left by killed processe
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -210,6 +213,33 @@ def compile_functions(
     meta = {"name": name, "key": key, "compiler": comp_id, "flags": flags, "casadi": ca.__version__,
             "functions": sorted(functions)}
 
+    with build_lock(lib):
+        return _load_or_build(functions, name, compiler, flags, lib, manifest, meta, key, comp_id, log)
+
+
+@contextlib.contextmanager
+def build_lock(lib: Path):
+    """An exclusive lock (flock) on `<lib>.lock` while one process checks and builds `lib`: a
+    second process (another dask worker on the machine) that wants the same key waits, then
+    finds the library published and loads it instead of compiling it again.  Without fcntl, or
+    where the lock file cannot be made, nothing is locked (the atomic renames still keep the cache
+    sound; the library may then be compiled twice)."""
+    try:
+        import fcntl
+
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        fh = open(lib.with_suffix(".lock"), "a")
+    except (ImportError, OSError):
+        yield
+        return
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        yield
+    finally:
+        fh.close()  # releases the lock
+
+
+def _load_or_build(functions, name, compiler, flags, lib, manifest, meta, key, comp_id, log):
     try:
         valid = _valid_entry(lib, manifest)
         exists = lib.exists()

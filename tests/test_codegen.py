@@ -91,8 +91,32 @@ def test_second_build_is_a_cache_hit_and_corruption_is_rebuilt(default_cfg, tmp_
     assert np.allclose(np.array(compiled["f"](x, u)), np.array(funs["f"](x, u)), rtol=1e-14, atol=0)
     meta = json.loads(Path(first.library).with_suffix(".json").read_text())
     assert meta["flags"] == "-O2" and len(meta["sha256"]) == 64  # -O2: compile_functions default
-    # no temporary files or build directories are left in the cache
-    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".json", ".so"]
+    # no temporary files or build directories are left in the cache (the lock file stays)
+    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".json", ".lock", ".so"]
+
+
+def _build_after(barrier, funs, name, cache, results):
+    barrier.wait()
+    _, info = compile_functions(funs, name, cache_dir=cache)
+    results.put((info.compiled, info.cached))
+
+
+def test_two_processes_building_one_key_at_once_compile_it_once(default_cfg, tmp_path):
+    """Two dask workers of one machine wanting the same library: the second waits for the first's
+    build and loads it."""
+    import multiprocessing as mp
+
+    prob = _problem(default_cfg)
+    funs = {"f": prob.ocp.functions["f"]}
+    ctx = mp.get_context("fork")
+    barrier, results = ctx.Barrier(2), ctx.Queue()
+    procs = [ctx.Process(target=_build_after, args=(barrier, funs, prob.ocp.name, tmp_path, results)) for _ in range(2)]
+    for p in procs:
+        p.start()
+    outcome = sorted(results.get(timeout=300) for _ in procs)
+    for p in procs:
+        p.join()
+    assert outcome == [(True, False), (True, True)]  # one build, one cache hit
 
 
 def test_cache_key_depends_on_flags(default_cfg, tmp_path):
