@@ -7,7 +7,7 @@ Each file DIR/random_<seed>_<i>.yaml holds the `scene` section of one scene from
 `eyehand_casadi.scenes.random_scene` (hands at the bottom, target at the top, two gates at
 different heights near the hands' straight paths) and is validated by loading it.  Solve one with
 `eyehand-solve --config DIR/random_0_00.yaml`; check the search on them with
-`python scripts/dense_search.py --random K --seed S`.
+`python scripts/dense_search.py --random K --seed S` (a wrapper over `eyehand-sweep`, job `dense`).
 """
 import argparse
 import sys

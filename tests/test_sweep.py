@@ -181,3 +181,28 @@ def test_an_earlier_sweep_is_not_overwritten_without_resume(tmp_path, capsys):
     (tmp_path / "out" / "table.csv").write_text("x\n")
     code, err = run_cli([str(spec), "--out", str(tmp_path / "out")], capsys)
     assert code == 2 and err.startswith("error: --out:") and "--resume" in err
+
+
+def test_the_scenes_report_has_a_row_per_cell_and_refuses_an_incomplete_sweep(client, cheap, tmp_path, capsys):
+    from pathlib import Path
+
+    from eyehand_casadi.sweep.report import write_report
+
+    scenes = Path(__file__).resolve().parent.parent / "configs" / "scenes"
+    raw = {"job": "solve", "set": cheap, "report": "scenes",
+           "configs": [str(scenes / "01_right_first_low_centre.yaml"), str(scenes / "07_left_first_low_centre.yaml")]}
+    cells = cells_of(raw)
+    out = tmp_path / "sweep"
+    run_sweep(cells, out, client=client, progress=False, spec={"report": "scenes"})
+    write_report(out)
+    lines = (out / "scenes.md").read_text().splitlines()
+    assert [line.split(" | ")[0:2] for line in lines[2:4]] == [["| 01_right_first_low_centre", "R>L>T"],
+                                                               ["| 07_left_first_low_centre", "L>R>T"]]
+    assert (out / "scenes.png").stat().st_size > 0 and (out / "scenes.csv").is_file()
+    for c in cells:  # neither complete: rerun, interrupted after the first
+        (out / "cells" / c.dir_name / "cell.json").unlink()
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(cells, out, client=client, progress=False, resume=True,
+                  on_result=lambda c, r: (_ for _ in ()).throw(KeyboardInterrupt()))
+    code, err = run_cli(["report", str(out)], capsys)
+    assert code == 2 and err.startswith("error: dir:") and "pending" in err

@@ -7,6 +7,7 @@ is one entry of JOBS:
 
 - `solve`: pipeline.run_solve (eyehand-solve);
 - `compare`: pipeline.run_compare (eyehand-compare); options `solvers` (default [ipopt]), `cold`;
+- `dense`: the search against `starts` (default 200) random starts (sweep/dense.py; dense.json);
 - `simulate`: the closed-loop trials (issue 10's pipeline.run_simulate): one entry here,
   `"simulate": simulate_job`, once that step is on main.
 """
@@ -65,5 +66,20 @@ def compare_job(cfg: dict, options: dict, write_dir: Path) -> dict:
             "max_abs_du": report.get("max_abs_du"), "max_abs_dx": report.get("max_abs_dx")}
 
 
-JOBS = {"solve": solve_job, "compare": compare_job}
+def dense_job(cfg: dict, options: dict, write_dir: Path) -> dict:
+    from ..io import write_json_atomic, write_yaml_atomic
+    from .dense import check_scene, dense_fields
+
+    unknown = [k for k in options if k != "starts"]
+    starts = options.get("starts", 200)
+    if unknown or not (isinstance(starts, int) and not isinstance(starts, bool) and 0 <= starts <= 100_000):
+        raise ConfigError(f"options.{unknown[0] if unknown else 'starts'}: the job dense has one option, "
+                          "starts: an integer from 0 to 100000")
+    check = check_scene(cfg, starts, cfg["seed"])
+    write_yaml_atomic(write_dir / "config.yaml", cfg)
+    write_json_atomic(write_dir / "dense.json", check)
+    return dense_fields(check)
+
+
+JOBS = {"solve": solve_job, "compare": compare_job, "dense": dense_job}
 # "simulate": the closed-loop trials, once issue 10's pipeline.run_simulate is on main.

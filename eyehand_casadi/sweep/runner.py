@@ -44,7 +44,8 @@ class CellOutcome:
 
 
 def base_row(cell: Cell) -> dict:
-    return {"cell": cell.index, "label": cell.label, **cell.values, "job": cell.job, "key": cell.key[:16]}
+    return {"cell": cell.index, "label": cell.label, **cell.values, "job": cell.job, "key": cell.key[:16],
+            "run": f"cells/{cell.dir_name}"}
 
 
 def _error_text(e: BaseException) -> str:
@@ -235,5 +236,5 @@ def local_cluster(workers: int | None = None):
     n = workers or os.cpu_count() or 1
     # non-daemonic workers may fork (search.workers > 1 inside a cell)
     with dask.config.set({"distributed.worker.daemon": False}):
-        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                             silence_logs=logging.ERROR)

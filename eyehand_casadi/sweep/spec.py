@@ -5,6 +5,7 @@
     base: ../configs/default.yaml   # the config of every cell (relative to the spec; null: the packaged defaults)
     configs:                   # or: one cell base per config file (scenes, regimes); globs allowed;
       - ../configs/scenes/[0-9][0-9]_*.yaml   # an entry may be {name: scene_03, path: FILE}
+    random_scenes: {seed: 0, count: 10}   # and/or: the base config with random scenes (eyehand_casadi.scenes)
     set: [horizon.tau=0.075]   # --set overrides of every cell (a list of texts or a mapping)
     axes:                      # --set-style axes: a dotted key and its values
       model.sigma_h: [0.001, 0.01]
@@ -34,10 +35,10 @@ import yaml
 
 from .. import config as config_mod
 from ..config import ConfigError
+from .report import REPORTS
 
-SPEC_KEYS = ("job", "options", "base", "configs", "set", "axes", "combine", "seeds", "report")
+SPEC_KEYS = ("job", "options", "base", "configs", "random_scenes", "set", "axes", "combine", "seeds", "report")
 COMBINE = ("grid", "zip")
-REPORTS = ("scenes", "regimes", "dense")
 CELL_DEFAULTS = {"solver.verbose": 0, "output.figures": False, "search.workers": 1}
 MAX_CELLS = 100_000
 
@@ -65,7 +66,7 @@ class SweepSpec:
     path: Path | None
     job: str
     options: dict
-    configs: list[tuple[str, str | None]]  # (name, path or None for the packaged defaults)
+    configs: list[tuple[str, str | None, list]]  # (name, path or None for the packaged defaults, overrides)
     overrides: list[tuple[str, object]]
     axes: dict[str, list]
     combine: str
@@ -96,15 +97,30 @@ def _config_entries(value, here: Path) -> list[tuple[str, str | None]]:
     for i, entry in enumerate(value):
         if isinstance(entry, dict) and set(entry) <= {"name", "path"} and isinstance(entry.get("name"), str):
             path = entry.get("path")
-            out.append((entry["name"], None if path is None else str(here / str(path))))
+            out.append((entry["name"], None if path is None else str(here / str(path)), []))
             continue
         if not isinstance(entry, str):
             raise ConfigError(f"configs[{i}]: expected a file name, a glob or {{name: NAME, path: FILE}}")
         matches = sorted(glob.glob(str(here / entry)))
         if not matches:
             raise ConfigError(f"configs[{i}]: no config file matches {entry!r} (relative to {here})")
-        out += [(Path(m).stem, m) for m in matches]
+        out += [(Path(m).stem, m, []) for m in matches]
     return out
+
+
+def _random_scenes(value, base_path) -> list[tuple[str, str | None, list]]:
+    """`random_scenes: {seed: S, count: K}`: K cells on the base config with the scenes of
+    eyehand_casadi.scenes.random_scenes(S, K), named `random S/i`."""
+    from ..scenes import random_scenes, scene_overrides
+
+    if value is None:
+        return []
+    ok = isinstance(value, dict) and set(value) == {"seed", "count"} and all(
+        isinstance(value[k], int) and not isinstance(value[k], bool) and value[k] >= 0 for k in value)
+    if not ok or value["count"] > 10_000:
+        raise ConfigError("random_scenes: expected {seed: S, count: K} with integers S >= 0 and 0 <= K <= 10000")
+    return [(f"random {value['seed']}/{i}", base_path, [config_mod.parse_override(t) for t in scene_overrides(sc)])
+            for i, sc in enumerate(random_scenes(value["seed"], value["count"]))]
 
 
 def _axes(value) -> dict[str, list]:
@@ -137,18 +153,22 @@ def parse_spec(raw, path: Path | None = None, jobs=()) -> SweepSpec:
     options = raw.get("options") or {}
     if not isinstance(options, dict):
         raise ConfigError("options: expected a mapping of the job's options")
+    base = raw.get("base")
+    base_path = str(here / str(base)) if base else None
     if "configs" in raw:
         configs = _config_entries(raw["configs"], here)
+    elif "random_scenes" not in raw:
+        configs = [(Path(str(base)).stem if base else "default", base_path, [])]
     else:
-        base = raw.get("base")
-        configs = [(Path(str(base)).stem if base else "default", str(here / str(base)) if base else None)]
+        configs = []
+    configs += _random_scenes(raw.get("random_scenes"), base_path)
     seeds = raw.get("seeds")
     if seeds is not None and (not isinstance(seeds, list) or not seeds
                               or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**32 for s in seeds)):
         raise ConfigError("seeds: expected a non-empty list of integers from 0 to 2**32 - 1")
     report = raw.get("report")
     if report is not None:
-        _choice(raw, "report", REPORTS, None)
+        _choice(raw, "report", tuple(REPORTS), None)
     return SweepSpec(path, job, options, configs, _pairs(raw.get("set"), "set"), _axes(raw.get("axes")),
                      _choice(raw, "combine", COMBINE, "grid"), seeds, report)
 
@@ -205,11 +225,12 @@ def expand(spec: SweepSpec) -> list[Cell]:
     if n > MAX_CELLS:
         raise ConfigError(f"axes: expected at most {MAX_CELLS} cells, got {n}")
     cells = []
-    for name, path in spec.configs:
+    for name, path, scene in spec.configs:
         try:
             base = config_mod.load_config(path, CELL_DEFAULTS)
         except ConfigError as e:
             raise ConfigError(f"configs: {name}: {e}")
+        base = _apply(base, scene, f"configs: {name}: ")
         base = _apply(base, spec.overrides, "set: ")
         for values in combos:
             with_axes = _apply(base, values.items(), "axes.")

@@ -1,0 +1,392 @@
+"""The reports of a sweep (`eyehand-sweep report DIR`): the README's scenes and regimes tables and
+their galleries, from the sweep's table and its cells' run directories.
+
+The spec's `report` key chooses the report: `scenes` (sweeps/scenes.yaml: the experiment's 12 gate
+arrangements; the expected fixation order from the geometry alone, paper section 5), `regimes`
+(sweeps/regimes.yaml: section 4's regimes, each set beside its reference by a fixed rule, RULES)
+or `dense` (sweeps/dense.yaml: the search against a dense random one, sweep/dense.py; markdown
+and CSV only, the README's dense block is edited by hand).
+Each writes `<name>.png` (a gallery of the xy plane, like figure 1(b)), `<name>.md` and
+`<name>.csv` into the sweep's directory; with docs=True also into docs/figures/ beside the README
+and the markdown table into the README between `<!-- <name>-table:begin -->` and `:end -->`.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..config import ConfigError, load_config
+from ..io import atomic_write
+from ..model import layout
+
+SHORT = {"start": "S", "right_gate": "R", "left_gate": "L", "target": "T"}
+
+
+# ------------------------------------------------------------------ the cells' runs
+def sweep_runs(out: Path) -> list[tuple[str, dict, dict, dict]]:
+    """(name, config, summary, arrays) of every computed cell, in the table's order; the behaviour
+    metrics are those of the current analysis code (a resumed run may predate a change to it)."""
+    from ..analysis.metrics import analyse
+    from .table import read_table
+
+    table = read_table(out)
+    _check_complete(out, table)
+    runs = []
+    for _, row in table.iterrows():
+        d = out / row["run"]
+        cfg = load_config(d / "config.yaml")
+        summary = json.loads((d / "summary.json").read_text())
+        with np.load(d / "solution.npz") as z:
+            arrays = {k: z[k] for k in z.files}
+        summary.update(analyse(arrays))
+        name = row["config"] if "config" in table.columns and isinstance(row["config"], str) else row["label"]
+        runs.append((name, cfg, summary, arrays))
+    return runs
+
+
+def _check_complete(out: Path, table):
+    bad = table[table["status"].isin(["error", "pending"])]
+    if len(bad):
+        r = bad.iloc[0]
+        raise ConfigError(f"dir: {out}: cell {r['cell']} ({r['label']}) has status {r['status']} "
+                          f"({r['error'] if isinstance(r['error'], str) else 'not computed'}); rerun it with --resume first")
+
+
+def expected_order(cfg: dict) -> list[str]:
+    """The gate whose hand reaches it first on the straight-line guess, the other gate, the target."""
+    from ..config import scene
+    from ..guesses import gate_midpoints, hand_paths
+
+    sc = scene(cfg)
+    h1, h2 = hand_paths(sc, cfg["horizon"]["N"])
+    mid = gate_midpoints(sc)
+    reach = {gate: int(np.argmax(path[:, 1] >= mid[gate][1])) for gate, path in (("left", h1), ("right", h2))}
+    first, second = sorted(reach, key=reach.get)
+    return [f"{first}_gate", f"{second}_gate", "target"]
+
+
+def gate_half_widths(cfg: dict) -> dict[str, float]:
+    out = {}
+    for gate in ("left", "right"):
+        (x1, y1), (x2, y2) = cfg["scene"]["gates"][gate]
+        out[gate] = 0.5 * math.hypot(x2 - x1, y2 - y1)
+    return out
+
+
+def gate_fixation_distances(summary: dict) -> dict[str, float | None]:
+    """Per gate: the largest distance of a fixation labelled with that gate from its midpoint."""
+    out = {}
+    for gate in ("left", "right"):
+        ds = [f["distance"] for f in summary["fixations"] if f["label"] == f"{gate}_gate"]
+        out[gate] = max(ds) if ds else None
+    return out
+
+
+def path_length(arrays: dict) -> float:
+    """Mean path length of the two hands."""
+    mean = np.asarray(arrays["mean"])
+    return float(np.mean([np.linalg.norm(np.diff(mean[:, i:i + 2], axis=0), axis=1).sum()
+                          for i in (layout.HAND1, layout.HAND2)]))
+
+
+# ------------------------------------------------------------------ tables and files
+def fmt(v, digits=3) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "**no**"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}" if math.isfinite(v) else str(v)
+    return str(v)
+
+
+def lead_text(v) -> str:
+    return "-" if v is None else f"{1000 * v:.0f}"
+
+
+def markdown_table(rows: list[dict], columns: list[tuple[str, str, int]]) -> str:
+    """columns: (key, header, digits)."""
+    lines = ["| " + " | ".join(h for _, h, _ in columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
+    lines += ["| " + " | ".join(fmt(r.get(k), d) for k, _, d in columns) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def write_text(path: Path, text: str) -> Path:
+    return atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+
+
+def csv_text(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0].keys()), lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if v is None else v) for k, v in r.items()})
+    return buf.getvalue()
+
+
+def update_readme(readme: Path, tag: str, text: str):
+    """Replace what lies between <!-- {tag}:begin --> and <!-- {tag}:end --> in the README."""
+    src = readme.read_text()
+    pat = re.compile(rf"(<!-- {re.escape(tag)}:begin -->\n)(.*?)(<!-- {re.escape(tag)}:end -->)", re.S)
+    if not pat.search(src):
+        raise ConfigError(f"--readme: {readme} has no markers <!-- {tag}:begin --> ... <!-- {tag}:end -->")
+    write_text(readme, pat.sub(lambda m: m.group(1) + text + m.group(3), src, count=1))
+
+
+# ------------------------------------------------------------------ gallery
+def draw_scene(ax, arrays: dict, summary: dict, title: str):
+    """A small xy view like figure 1(b): obstacles, target, hands, gaze, numbered fixations."""
+    from matplotlib import colormaps
+    from matplotlib.patches import Rectangle
+
+    mean = np.asarray(arrays["mean"])
+    size = float(np.asarray(arrays.get("obstacle_size", 0.016)))
+    for io_ in layout.OBSTACLES:
+        x, y = mean[0, io_], mean[0, io_ + 1]
+        ax.add_patch(Rectangle((x - size / 2, y - size / 2), size, size, color="black", zorder=3))
+    ax.plot([mean[0, layout.TARGET]], [mean[0, layout.TARGET + 1]], marker="*", ms=10, color="tab:green",
+            ls="none", zorder=4)
+    for ih, col in ((layout.HAND1, "tab:blue"), (layout.HAND2, "tab:red")):
+        ax.plot(mean[:, ih], mean[:, ih + 1], color=col, lw=1.4)
+    ax.plot(mean[:, layout.GAZE], mean[:, layout.GAZE + 1], "k--", lw=0.8)
+    fix = summary["fixations"]
+    cmap = colormaps["viridis"]
+    for i, f in enumerate(fix):
+        ax.plot([f["x"]], [f["y"]], "o", color=cmap(i / max(1, len(fix) - 1)), mec="black", mew=0.6, ms=6, zorder=5)
+        ax.annotate(str(i + 1), (f["x"], f["y"]), xytext=(4, 3), textcoords="offset points", fontsize=6)
+    ax.set_xlim(0.15, 0.85)
+    ax.set_ylim(0.0, 1.0)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(title, fontsize=7)
+
+
+def draw_gallery(entries: list[tuple[str, dict, dict]], path: Path, ncols: int = 4, suptitle: str = ""):
+    """entries: (title, arrays, summary).  Writes one PNG, atomically."""
+    from ..analysis.plots import new_figure, save_figure
+
+    nrows = max(1, math.ceil(len(entries) / ncols))
+    fig = new_figure((2.3 * ncols, 3.1 * nrows))
+    for k, (title, arrays, summary) in enumerate(entries):
+        draw_scene(fig.add_subplot(nrows, ncols, k + 1), arrays, summary, title)
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path, ("png",))
+
+
+# ------------------------------------------------------------------ the scenes
+SCENE_COLUMNS = [
+    ("scene", "scene", 0), ("expected_order", "expected", 0), ("fixation_order", "fixations", 0),
+    ("order_as_expected", "order ok", 0), ("fix_dist_first", "fix. dist. 1st gate", 3),
+    ("fix_dist_second", "fix. dist. 2nd gate", 3), ("fixations_between", "between (<= half gate width)", 0),
+    ("lead_first_s", "lead 1st (s)", 2), ("lead_second_s", "lead 2nd (s)", 2),
+    ("gates_passed", "gates passed", 0), ("saccades", "saccades", 0),
+    ("min_obstacle_distance", "min. obst. dist.", 3), ("terminal_error", "terminal error", 4),
+    ("cost", "cost", 4), ("still_eye_cost", "still-eye cost", 4),
+]
+
+
+def scene_row(name: str, cfg: dict, summary: dict) -> dict:
+    """The scene table's row: order, fixation places, gaze-hand timing, passing, errors."""
+    expected = expected_order(cfg)
+    order = list(summary["fixation_order"] or [])
+    while order and order[0] == "start":  # the initial fixation at the start point
+        order.pop(0)
+    first, second = expected[0].split("_")[0], expected[1].split("_")[0]
+    half, dist, lead = gate_half_widths(cfg), gate_fixation_distances(summary), summary["gaze_lead_s"]
+    return {
+        "scene": name, "first_gate": first,
+        "expected_order": ">".join(SHORT[x] for x in expected),
+        "fixation_order": ">".join(SHORT.get(x, x) for x in summary["fixation_order"]),
+        "order_as_expected": order == expected,
+        "fix_dist_first": dist[first], "fix_dist_second": dist[second], "half_width": min(half.values()),
+        "fixations_between": all(dist[g] is not None and dist[g] <= half[g] for g in (first, second)),
+        "lead_first_s": lead[first]["lead_s"], "lead_second_s": lead[second]["lead_s"],
+        "gates_passed": all(summary["gates_passed"].values()), "saccades": summary["saccades"],
+        "min_obstacle_distance": summary["min_obstacle_distance"]["value"],
+        "terminal_error": max(summary["terminal_error"].values()), "cost": summary["cost"],
+        "still_eye_cost": next((s["cost"] for s in summary.get("starts", []) if s["name"] == "plain"), None),
+        "status": summary["status"],
+    }
+
+
+def scenes_report(out: Path) -> tuple[str, list[dict], list, dict]:
+    """(markdown, csv rows, gallery entries, gallery options) of the scenes."""
+    runs = sweep_runs(out)
+    rows, entries = [], []
+    for name, cfg, summary, arrays in runs:
+        row = scene_row(name, cfg, summary)
+        rows.append(row)
+        lf, ls = lead_text(row["lead_first_s"]), lead_text(row["lead_second_s"])
+        title = f"{name.split('_', 1)[0]} {name.split('_', 1)[-1].replace('_', ' ')}\n{row['fixation_order']}  lead {lf}/{ls} ms"
+        entries.append((title, arrays, summary))
+    cfg = runs[-1][1]
+    note = (f"{sum(r['order_as_expected'] for r in rows)} of {len(rows)} scenes fixate in the expected order, "
+            f"{sum(r['fixations_between'] for r in rows)} of {len(rows)} between each gate's obstacles; "
+            f"tau = {cfg['horizon']['tau']} s, N = {cfg['horizon']['N']}.")
+    gallery = {"suptitle": "the 12 scenes: hands (blue left, red right), gaze (dashed), fixations numbered; "
+               "lead = gaze leaves a gate before its hand passes (1st/2nd gate)"}
+    return markdown_table(rows, SCENE_COLUMNS) + "\n" + note + "\n", rows, entries, gallery
+
+
+# ------------------------------------------------------------------ the regimes of section 4
+# name -> (reference row, what the paper says, our rule for "reproduced")
+REGIMES = {
+    "sigma_h_zero": ("default", "sigma_h = 0: the eye only looks at the obstacles",
+                     "no pursuit (< 0.02), every gate fixation between its obstacles"),
+    "sigma_c_zero": ("default", "sigma_c = 0: gaze shifts pre-emptively, before the hand reaches the obstacles",
+                     "gaze leaves both gates >= 0.1 s before their hands pass"),
+    "sigma_c_large": ("default", "sigma_c > 0: gaze stays on the obstacles until the hand has passed",
+                      "gaze leaves both gates < 0.1 s before their hands pass"),
+    "sigma_h_pursuit": ("default", "sigma_h > 0: smooth pursuit of each hand near the obstacles",
+                        "pursuit fraction >= 0.05"),
+    "sigma_h_pursuit_latency": ("default", "sigma_h > 0 (and vision during slow eye movement): smooth pursuit",
+                                "pursuit fraction >= 0.05"),
+    "small_sigma_p": ("sigma_h_pursuit_latency", "small sigma_p: no smooth pursuit",
+                      "pursuit fraction < 0.02 and below half its reference's"),
+    "small_sigma_o": ("default", "small sigma_o: saccades inhibited",
+                      "no gate fixated, at most one saccade (default: 3)"),
+    "large_obstacle_weight": ("scene_03", "large obstacle weight: hands speed up between the obstacles",
+                              "both hands faster at their gates than in the reference, by >= 1.3x their mean speed on average"),
+    "small_obstacle_weight": ("scene_03", "small obstacle weight: shorter path, close to the obstacle",
+                              "hand paths >= 0.5% shorter and a smaller obstacle distance than its reference"),
+    "small_target_weight": ("default", "too small target weight: hands miss the target",
+                            "terminal error >= 0.05"),
+}
+REFERENCE_TEXT = {"default": "(reference)", "scene_03": "(reference: scene 03, default weights)"}
+
+
+def _leads(r):
+    return [r["lead_right_s"], r["lead_left_s"]]
+
+
+RULES = {
+    "sigma_h_zero": lambda r, ref: r["pursuit_fraction"] < 0.02 and r["fixations_between"],
+    "sigma_c_zero": lambda r, ref: all(v is not None and v >= 0.1 for v in _leads(r)),
+    "sigma_c_large": lambda r, ref: all(v is not None and v < 0.1 for v in _leads(r)),
+    "sigma_h_pursuit": lambda r, ref: r["pursuit_fraction"] >= 0.05,
+    "sigma_h_pursuit_latency": lambda r, ref: r["pursuit_fraction"] >= 0.05,
+    "small_sigma_p": lambda r, ref: r["pursuit_fraction"] < 0.02 and r["pursuit_fraction"] < 0.5 * ref["pursuit_fraction"],
+    "small_sigma_o": lambda r, ref: ("L" not in r["fixation_order"] and "R" not in r["fixation_order"]
+                                     and r["saccades"] <= 1 < ref["saccades"]),
+    "large_obstacle_weight": lambda r, ref: (None not in (r["speed_ratio_right"], r["speed_ratio_left"])
+                                             and 0.5 * (r["speed_ratio_right"] + r["speed_ratio_left"]) >= 1.3
+                                             and r["speed_ratio_right"] > ref["speed_ratio_right"]
+                                             and r["speed_ratio_left"] > ref["speed_ratio_left"]),
+    "small_obstacle_weight": lambda r, ref: (r["hand_path_length"] < 0.995 * ref["hand_path_length"]
+                                             and r["min_obstacle_distance"] < ref["min_obstacle_distance"]),
+    "small_target_weight": lambda r, ref: r["terminal_error"] >= 0.05,
+}
+
+REGIME_COLUMNS = [
+    ("regime", "regime", 0), ("paper", "paper (section 4)", 0), ("fixation_order", "fixations", 0),
+    ("saccades", "saccades", 0), ("pursuit_fraction", "pursuit fraction", 2),
+    ("leads", "gaze lead R/L (ms)", 0), ("min_obstacle_distance", "min. obstacle dist.", 4),
+    ("speeds", "hand speed at gate / mean, R/L", 0), ("hand_path_length", "hand path", 3),
+    ("gates_passed", "gates passed", 0),
+    ("terminal_error", "terminal error", 4), ("reference", "vs", 0), ("rule", "our test", 0),
+    ("reproduced", "reproduced", 0),
+]
+
+
+def regime_row(name: str, cfg: dict, summary: dict, arrays: dict) -> dict:
+    lead, speed = summary["gaze_lead_s"], summary["hand_speed_between_obstacles"]
+    half, dist = gate_half_widths(cfg), gate_fixation_distances(summary)
+    gate_fix = [f for f in summary["fixations"] if f["label"].endswith("_gate")]
+    return {
+        "regime": name,
+        "fixation_order": ">".join(SHORT.get(x, x) for x in summary["fixation_order"]) or "-",
+        "saccades": summary["saccades"], "pursuit_fraction": summary["pursuit_fraction"],
+        "lead_right_s": lead["right"]["lead_s"], "lead_left_s": lead["left"]["lead_s"],
+        "fixations_between": bool(gate_fix) and all(dist[g] is None or dist[g] <= half[g] for g in half),
+        "min_obstacle_distance": summary["min_obstacle_distance"]["value"],
+        "hand_path_length": path_length(arrays),
+        "speed_ratio_right": speed["right"]["ratio"], "speed_ratio_left": speed["left"]["ratio"],
+        "gates_passed": all(summary["gates_passed"].values()),
+        "terminal_error": max(summary["terminal_error"].values()),
+        "tunnelling": summary["max_hand_step"]["tunnelling"], "cost": summary["cost"], "status": summary["status"],
+    }
+
+
+def regimes_report(out: Path) -> tuple[str, list[dict], list, dict]:
+    """(markdown, csv rows, gallery entries, gallery options) of the regimes against their references."""
+    runs = sweep_runs(out)
+    rows = {name: regime_row(name, cfg, summary, arrays) for name, cfg, summary, arrays in runs}
+    missing = sorted({REGIMES[n][0] for n in rows if n in REGIMES} - set(rows))
+    if missing:
+        raise ConfigError(f"configs: the regimes' references {', '.join(missing)} are not cells of the sweep")
+    table_rows, entries = [], []
+    for name, cfg, summary, arrays in runs:
+        r = dict(rows[name])
+        r["leads"] = f"{lead_text(r['lead_right_s'])}/{lead_text(r['lead_left_s'])}"
+        r["speeds"] = f"{fmt(r['speed_ratio_right'], 2)}/{fmt(r['speed_ratio_left'], 2)}"
+        if name in REGIMES:
+            ref_name, paper, rule = REGIMES[name]
+            r.update(paper=paper, rule=rule, reference=ref_name, reproduced=RULES[name](rows[name], rows[ref_name]))
+        else:
+            r.update(paper=REFERENCE_TEXT.get(name, "(reference)"), rule="", reference="", reproduced=None)
+        table_rows.append(r)
+        entries.append((f"{name}\n{r['fixation_order']}  pursuit {r['pursuit_fraction']:.2f}", arrays, summary))
+    regimes = [r for r in table_rows if r["regime"] in REGIMES]
+    cfg = runs[-1][1]
+    note = (f"{sum(r['reproduced'] for r in regimes)} of {len(regimes)} regimes show what the paper describes "
+            f"(rule in `our test`); tau = {cfg['horizon']['tau']} s, N = {cfg['horizon']['N']}.")
+    csv_rows = [{k: v for k, v in r.items() if k not in ("leads", "speeds")} for r in table_rows]
+    return markdown_table(table_rows, REGIME_COLUMNS) + "\n" + note + "\n", csv_rows, entries, {}
+
+
+def dense_report(out: Path) -> tuple[str, list[dict], list, dict]:
+    """(markdown, csv rows, no gallery) of the dense check (sweep job dense): every cell's dense.json."""
+    from .dense import dense_markdown
+    from .table import read_table
+
+    table = read_table(out)
+    _check_complete(out, table)
+    rows = []
+    for _, row in table.iterrows():
+        check = json.loads((out / row["run"] / "dense.json").read_text())
+        rows.append(dict(check, scene=row["config"] if "config" in table.columns else row["label"]))
+    csv_rows = [{"scene": r["scene"], "search_cost": r["search"]["cost"],
+                 "dense_cost": None if r["dense"] is None else r["dense"]["cost"], "excess": r["excess"],
+                 "passes": r["search"]["passes"], "cheapest_not_passing": r["cheapest_not_passing"], "ok": r["ok"]}
+                for r in rows]
+    return dense_markdown(rows), csv_rows, [], {}
+
+
+# the reports whose markdown replaces a README table (the dense table's README block has its own prose)
+README_TABLES = ("scenes", "regimes")
+REPORTS = {"scenes": scenes_report, "regimes": regimes_report, "dense": dense_report}
+
+
+def write_report(out: str | Path, docs: bool = False, readme: str | Path = "README.md") -> list[str]:
+    """Write the report the sweep's spec names (`report`); returns what was written, one line each."""
+    out = Path(out)
+    try:
+        meta = json.loads((out / "sweep.json").read_text())
+    except (OSError, ValueError):
+        raise ConfigError(f"dir: {out} is not a sweep's directory (no sweep.json)")
+    name = meta.get("report")
+    if name not in REPORTS:
+        raise ConfigError(f"report: the sweep's spec names no report (expected report: {' | '.join(REPORTS)})")
+    md, csv_rows, entries, gallery = REPORTS[name](out)
+    readme = Path(readme)
+    targets = [out] + ([readme.parent / "docs" / "figures"] if docs else [])
+    lines = [md.rstrip().splitlines()[-1]]
+    for d in targets:
+        if entries:
+            draw_gallery(entries, d / f"{name}.png", **gallery)
+        write_text(d / f"{name}.md", md)
+        write_text(d / f"{name}.csv", csv_text(csv_rows))
+        lines.append(f"wrote {', '.join(str(d / f'{name}.{x}') for x in (('png',) if entries else ()) + ('md', 'csv'))}")
+    if docs and name in README_TABLES:
+        update_readme(readme, f"{name}-table", md)
+        lines.append(f"updated the {name} table in {readme}")
+    return lines

@@ -1,0 +1,95 @@
+#!/usr/bin/env python3
+"""The sweep's overhead: a 24-cell sweep on the embedded LocalCluster against the same cells on
+the local process pool (executors.LocalExecutor, forked workers), with the same number of workers.
+
+    python scripts/bench_sweep.py [--workers 2] [--set KEY=VALUE ...] [--repeat 1]
+
+The cells: 6 target positions x 4 left-hand starts (the scene's values are states of the problem,
+so every cell uses the one compiled library), at tau 0.075 s, N = 40, with a reduced search
+(the three stages, 2 lead times x 2 target delays, 2 hand routes, 1 plan refined): a few seconds
+each.  One cell is solved first so that both runs find the libraries compiled.  Printed: each
+run's wall time, the LocalCluster's start-up, and the ratios dask / local with and without it
+(target: overhead <= 10%).  Both runs publish every cell's directory and the table.
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from eyehand_casadi.executors import LocalExecutor
+from eyehand_casadi.sweep import JOBS, expand, parse_spec, run_cell, run_sweep
+
+CHEAP = ["horizon.tau=0.075", "horizon.N=40", "search.lead_times_s=[1.0, 0.7]", "search.target_delays_s=[-0.15, 0.0]",
+         "search.routes=[[through, through], [straight, straight]]", "search.refine_plans=1",
+         "search.refine_steps_s=[0.16, 0.08]", "search.refine_max_solves=8"]
+
+
+def spec(overrides: list[str]) -> dict:
+    targets = [[0.5, 0.9], [0.45, 0.9], [0.55, 0.9], [0.5, 0.85], [0.47, 0.93], [0.53, 0.93]]
+    starts = [[0.3, 0.1], [0.28, 0.1], [0.32, 0.1], [0.3, 0.12]]
+    return {"job": "solve", "set": CHEAP + overrides,
+            "axes": {"scene.target": targets, "scene.hand1_start": starts}}
+
+
+def timed_local(cells, workers: int, out: Path) -> float:
+    t0 = time.perf_counter()
+    with LocalExecutor(workers) as pool:
+        res = run_sweep(cells, out, executor=pool, progress=False)
+    assert not res.failed, res.failed
+    return time.perf_counter() - t0
+
+
+def timed_dask(cells, workers: int, out: Path) -> tuple[float, float]:
+    from distributed import Client
+
+    from eyehand_casadi.sweep.runner import local_cluster
+
+    t0 = time.perf_counter()
+    with local_cluster(workers) as cluster, Client(cluster, set_as_default=False) as client:
+        client.wait_for_workers(workers)
+        t_start = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        res = run_sweep(cells, out, client=client, progress=False)
+        t_run = time.perf_counter() - t1
+    assert not res.failed, res.failed
+    return t_start, t_run
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--repeat", type=int, default=1, help="alternate local and dask runs this many times")
+    args = ap.parse_args(argv)
+    cells = expand(parse_spec(spec(args.overrides), None, tuple(JOBS)))
+    print(f"{len(cells)} cells, {args.workers} workers; warm-up cell (compiles the libraries once) ...", flush=True)
+    t0 = time.perf_counter()
+    run_cell(cells[0])
+    print(f"  one cell in this process: {time.perf_counter() - t0:.2f} s", flush=True)
+    local, dask_run, dask_start = [], [], []
+    root = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
+    try:
+        for k in range(args.repeat):
+            local.append(timed_local(cells, args.workers, root / f"local-{k}"))
+            print(f"  local process pool: {local[-1]:.2f} s", flush=True)
+            s, r = timed_dask(cells, args.workers, root / f"dask-{k}")
+            dask_start.append(s)
+            dask_run.append(r)
+            print(f"  LocalCluster: start {s:.2f} s, sweep {r:.2f} s", flush=True)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    t_local, t_run, t_start = (statistics.median(x) for x in (local, dask_run, dask_start))
+    print(f"sweep of {len(cells)} cells: local pool {t_local:.2f} s, LocalCluster {t_run:.2f} s "
+          f"(+ {t_start:.2f} s start-up); per cell {t_local / len(cells):.3f} s / {t_run / len(cells):.3f} s")
+    print(f"ratio dask / local: {t_run / t_local:.3f} (overhead {100 * (t_run / t_local - 1):+.1f}%); "
+          f"with the cluster's start-up {(t_run + t_start) / t_local:.3f} ({100 * ((t_run + t_start) / t_local - 1):+.1f}%)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
