@@ -44,6 +44,24 @@ def timed_local(cells, workers: int, out: Path) -> float:
     return time.perf_counter() - t0
 
 
+def _noop(i):
+    return i
+
+
+def scheduler_overhead(client, n: int = 1000) -> float:
+    """Seconds per task of `n` no-op tasks through the scheduler (submit, run, gather)."""
+    client.gather(client.map(_noop, range(50), pure=False))  # warm
+    t0 = time.perf_counter()
+    client.gather(client.map(_noop, range(n), pure=False))
+    return (time.perf_counter() - t0) / n
+
+
+def result_size(out: Path) -> float:
+    """Mean bytes of a cell's directory (what a worker sends back)."""
+    sizes = [sum(f.stat().st_size for f in d.iterdir()) for d in (out / "cells").iterdir()]
+    return sum(sizes) / len(sizes)
+
+
 def timed_dask(cells, workers: int, out: Path) -> tuple[float, float]:
     from distributed import Client
 
@@ -56,7 +74,10 @@ def timed_dask(cells, workers: int, out: Path) -> tuple[float, float]:
         t1 = time.perf_counter()
         res = run_sweep(cells, out, client=client, progress=False)
         t_run = time.perf_counter() - t1
+        per_task = scheduler_overhead(client)
     assert not res.failed, res.failed
+    print(f"  scheduler: {1e3 * per_task:.2f} ms per no-op task (1000 tasks, {workers} workers); "
+          f"a cell's result {result_size(out) / 1e3:.0f} kB", flush=True)
     return t_start, t_run
 
 

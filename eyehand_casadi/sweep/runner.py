@@ -236,5 +236,6 @@ def local_cluster(workers: int | None = None):
     n = workers or os.cpu_count() or 1
     # non-daemonic workers may fork (search.workers > 1 inside a cell)
     with dask.config.set({"distributed.worker.daemon": False}):
+        # preload: each worker imports the package (CasADi, numpy, ...) when it starts, not in its first cell
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                            silence_logs=logging.ERROR)
+                            silence_logs=logging.CRITICAL, preload=["eyehand_casadi.sweep.runner"])
