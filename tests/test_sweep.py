@@ -155,6 +155,7 @@ def run_cli(argv, capsys) -> tuple[int, str]:
     (["horizon.N=40"], "error: spec: expected a mapping"),
     ({"job": "dance"}, "error: job: expected one of"),
     ({"shape": "grid"}, "error: shape: unknown key of a sweep spec"),
+    ({"job": "compare", "options": {"solver": ["ipopt"]}}, "error: options.solver: unknown option of the job compare"),
     ({"combine": "zip", "axes": {"horizon.N": [40, 50], "seed": [1]}}, "error: combine: zip needs axes of one length"),
 ])
 def test_bad_specs_are_one_line_errors_with_exit_2(raw, message, tmp_path, capsys):

@@ -82,4 +82,6 @@ def dense_job(cfg: dict, options: dict, write_dir: Path) -> dict:
 
 
 JOBS = {"solve": solve_job, "compare": compare_job, "dense": dense_job}
+# the options each job takes (checked when the spec is read, before anything runs)
+JOB_OPTIONS = {"solve": (), "compare": ("solvers", "cold"), "dense": ("starts",)}
 # "simulate": the closed-loop trials, once issue 10's pipeline.run_simulate is on main.

@@ -35,6 +35,7 @@ import yaml
 
 from .. import config as config_mod
 from ..config import ConfigError
+from .jobs import JOB_OPTIONS
 from .report import REPORTS
 
 SPEC_KEYS = ("job", "options", "base", "configs", "random_scenes", "set", "axes", "combine", "seeds", "report")
@@ -153,6 +154,11 @@ def parse_spec(raw, path: Path | None = None, jobs=()) -> SweepSpec:
     options = raw.get("options") or {}
     if not isinstance(options, dict):
         raise ConfigError("options: expected a mapping of the job's options")
+    allowed = JOB_OPTIONS.get(job, ())
+    unknown = [k for k in options if k not in allowed]
+    if unknown:
+        raise ConfigError(f"options.{unknown[0]}: unknown option of the job {job}; expected "
+                          + (", ".join(allowed) if allowed else "none"))
     base = raw.get("base")
     base_path = str(here / str(base)) if base else None
     if "configs" in raw:
