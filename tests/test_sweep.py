@@ -207,3 +207,12 @@ def test_the_scenes_report_has_a_row_per_cell_and_refuses_an_incomplete_sweep(cl
                   on_result=lambda c, r: (_ for _ in ()).throw(KeyboardInterrupt()))
     code, err = run_cli(["report", str(out)], capsys)
     assert code == 2 and err.startswith("error: dir:") and "pending" in err
+
+
+def test_the_simulate_job_gives_the_rows_of_its_cells_run_alone(client, cheap, tmp_path):
+    raw = {"job": "simulate", "set": cheap + ["simulate.trials=20", "simulate.policy=feedback"], "seeds": [0, 1]}
+    cells = cells_of(raw)
+    res = run_sweep(cells, tmp_path / "sweep", client=client, progress=False)
+    assert [stable(r) for r in res.rows] == [stable(run_cell(c).row) for c in cells]
+    assert all(0 <= r["failure_belief"] <= 1 and r["status"] == "converged" for r in res.rows)
+    assert (tmp_path / "sweep" / res.rows[0]["run"] / "simulation.json").is_file()

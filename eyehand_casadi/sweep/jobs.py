@@ -8,8 +8,8 @@ is one entry of JOBS:
 - `solve`: pipeline.run_solve (eyehand-solve);
 - `compare`: pipeline.run_compare (eyehand-compare); options `solvers` (default [ipopt]), `cold`;
 - `dense`: the search against `starts` (default 200) random starts (sweep/dense.py; dense.json);
-- `simulate`: the closed-loop trials (issue 10's pipeline.run_simulate): one entry here,
-  `"simulate": simulate_job`, once that step is on main.
+- `simulate`: pipeline.run_simulate (eyehand-simulate; its `simulate` and `world` sections are
+  config keys, so they are axes like any other).
 """
 from __future__ import annotations
 
@@ -81,7 +81,22 @@ def dense_job(cfg: dict, options: dict, write_dir: Path) -> dict:
     return dense_fields(check)
 
 
-JOBS = {"solve": solve_job, "compare": compare_job, "dense": dense_job}
+def simulate_job(cfg: dict, options: dict, write_dir: Path) -> dict:
+    """pipeline.run_simulate (eyehand-simulate): both planners' trials in the same worlds; the row
+    has each planner's failure rate and the paired difference with its McNemar p."""
+    from ..pipeline import run_simulate
+
+    out = run_simulate(cfg, None, echo=_silent, write_dir=write_dir)
+    planners, paired = out.report["planners"], out.report["paired"]
+    f = paired["failure"]
+    return {"status": "converged" if out.converged else "not_converged", "ok": bool(out.converged),
+            "failure_belief": planners["belief"]["failure"]["p"],
+            "failure_certainty_equivalent": planners["certainty_equivalent"]["failure"]["p"],
+            "failure_difference": f["difference"], "failure_difference_lo": f["difference_ci95"][0],
+            "failure_difference_hi": f["difference_ci95"][1], "mcnemar_p": f["mcnemar"]["p_two_sided"],
+            "cost_difference": paired["cost_difference"]["mean"]}
+
+
+JOBS = {"solve": solve_job, "compare": compare_job, "dense": dense_job, "simulate": simulate_job}
 # the options each job takes (checked when the spec is read, before anything runs)
-JOB_OPTIONS = {"solve": (), "compare": ("solvers", "cold"), "dense": ("starts",)}
-# "simulate": the closed-loop trials, once issue 10's pipeline.run_simulate is on main.
+JOB_OPTIONS = {"solve": (), "compare": ("solvers", "cold"), "dense": ("starts",), "simulate": ()}

@@ -15,7 +15,7 @@
     report: scenes             # the report of `eyehand-sweep report` (scenes | regimes), optional
 
 The cells are configs x (axes, grid or zipped) x seeds.  A cell's config is the config file with
-`solver.verbose=0`, `output.figures=false`, `search.workers=1` (a cell runs on one core: the
+`solver.verbose=0`, `output.figures=false`, `search.workers=1`, `simulate.workers=1` (one core: the
 sweep's parallelism is its cells), then `set`, then its axis values and seed; it is validated
 here, before anything runs.  A cell is identified by the hash of its job, options and resolved
 config (without `output`): `--resume` skips the cells whose hash has a complete run.
@@ -40,7 +40,7 @@ from .report import REPORTS
 
 SPEC_KEYS = ("job", "options", "base", "configs", "random_scenes", "set", "axes", "combine", "seeds", "report")
 COMBINE = ("grid", "zip")
-CELL_DEFAULTS = {"solver.verbose": 0, "output.figures": False, "search.workers": 1}
+CELL_DEFAULTS = {"solver.verbose": 0, "output.figures": False, "search.workers": 1, "simulate.workers": 1}
 MAX_CELLS = 100_000
 
 
