@@ -188,6 +188,10 @@ def simulate_main(argv=None) -> int:
                            from_dir=args.from_dir, figures=False if args.no_figures else None)
         print(f"wrote {run.out_dir}/simulation.json, trials.npz, solution.npz, solution_ce.npz, config.yaml")
         return EXIT_OK if run.converged else EXIT_NOT_CONVERGED
+
+    return _run(args, body)
+
+
 SWEEP_HELP = """exit codes:
   0  every cell succeeded (solve: converged; compare: the solvers agree)
   1  some cell failed (its row has status error and the message) or did not converge

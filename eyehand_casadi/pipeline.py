@@ -692,17 +692,20 @@ class ProgressMap:
     rounds of `workers` forked processes and reports after each round how many trials are done."""
 
     def __init__(self, workers: int, total: int, label: str, echo=log):
-        from .simulation.engine import ForkedProcesses
+        from .executors import LocalExecutor
 
-        self.pool, self.workers, self.total, self.label, self.echo = ForkedProcesses(workers), workers, total, label, echo
+        self.pool, self.workers, self.total, self.label, self.echo = LocalExecutor(workers), workers, total, label, echo
 
     def map(self, fn, items) -> list:
         items, out, done, t0 = list(items), [], 0, time.perf_counter()
-        for i in range(0, len(items), self.workers):
-            part = items[i:i + self.workers]
-            out += self.pool.map(fn, part)
-            done += sum(len(range(*sl.indices(self.total))) for sl in part)
-            self.echo(f"  trials ({self.label}): {done}/{self.total}, {time.perf_counter() - t0:.1f} s")
+        try:  # the rounds share the forked workers (same fn); they end with the map
+            for i in range(0, len(items), self.workers):
+                part = items[i:i + self.workers]
+                out += self.pool.map(fn, part)
+                done += sum(len(range(*sl.indices(self.total))) for sl in part)
+                self.echo(f"  trials ({self.label}): {done}/{self.total}, {time.perf_counter() - t0:.1f} s")
+        finally:
+            self.pool.close()
         return out
 
 
