@@ -32,6 +32,14 @@ class SchedulerError(RuntimeError):
     """The dask scheduler cannot be reached (the message is one line)."""
 
 
+def resolve_workers(workers: int) -> int:
+    """A `workers` setting as a count: 0 means all the cores this process may run on."""
+    if workers > 0:
+        return workers
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, cores or 1)
+
+
 def sendable(e: Exception) -> Exception:
     """e itself if it pickles (to be sent from a worker process and raised in the parent), else a
     RuntimeError with its type and message."""
@@ -56,7 +64,7 @@ class LocalExecutor:
     function stays the same."""
 
     def __init__(self, workers: int = 0):
-        self.workers = workers or os.cpu_count() or 1
+        self.workers = resolve_workers(workers)
         if "fork" not in mp.get_all_start_methods():
             self.workers = 1
         self._procs: list = []

@@ -18,6 +18,7 @@ import numpy as np
 
 from . import config as config_mod
 from .codegen import BuildInfo, CodegenOptions, compile_functions
+from .executors import resolve_workers
 from .guesses import plain_guess
 from .io import write_json_atomic, write_npz_atomic, write_yaml_atomic
 from .model import layout
@@ -680,13 +681,6 @@ def world_setting(cfg: dict) -> dict:
     return {"prior_scale": world["prior_scale"], "scene": scene}
 
 
-def resolved_workers(n: int) -> int:
-    """simulate.workers / search.workers: 0 means all cores."""
-    import os
-
-    return n if n > 0 else max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
-
-
 class ProgressMap:
     """An executor for the trial engine (map(fn, items) -> list, order kept) that runs the items in
     rounds of `workers` forked processes and reports after each round how many trials are done."""
@@ -718,7 +712,7 @@ def run_trials(cfg: dict, planned: PlannedPolicy, worlds, label: str, echo=log):
     from .simulation.outcomes import aggregate, evaluate_trials
 
     sim = cfg["simulate"]
-    workers, T = resolved_workers(sim["workers"]), worlds.trials
+    workers, T = resolve_workers(sim["workers"]), worlds.trials
     kwargs = {"replan_every": sim["replan_every"], "workers": workers, "codegen": codegen_options(cfg)}
     if sim["policy"] == "replan":
         method = cfg["solver"]["name"] if cfg["solver"]["name"] in METHODS else "ddp"
@@ -776,7 +770,7 @@ def simulate_figures(out_dir: Path, cfg: dict, batches: dict, outcomes: dict, re
 def simulate_settings(cfg: dict, from_dir: Path | None) -> dict:
     sim = cfg["simulate"]
     return {"trials": sim["trials"], "policy": sim["policy"], "replan_every": sim["replan_every"],
-            "seed": cfg["seed"], "world": cfg["world"], "workers": resolved_workers(sim["workers"]),
+            "seed": cfg["seed"], "world": cfg["world"], "workers": resolve_workers(sim["workers"]),
             "N": cfg["horizon"]["N"], "tau": cfg["horizon"]["tau"], "belief": cfg["belief"],
             "obstacle_size": cfg["scene"]["obstacle_size"], "from": None if from_dir is None else str(from_dir)}
 

@@ -76,6 +76,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from eyehand_casadi import config as config_mod  # noqa: E402
+from eyehand_casadi.executors import resolve_workers  # noqa: E402
 from eyehand_casadi.pipeline import build, codegen_options, ddp_backend, ddp_options, nlp_solver  # noqa: E402
 from eyehand_casadi.problem import build_problem  # noqa: E402
 from eyehand_casadi.search import build_starts, run_search  # noqa: E402
@@ -503,7 +504,7 @@ def main(argv=None) -> int:
         search_samples.append(time.perf_counter() - t0)
     starts, results, best = search.starts, search.results, search.best
     report["search"] = {"total_s": median(search_samples), "samples_s": search_samples, "n_starts": len(starts),
-                        "workers": min(len(starts), workers or os.cpu_count() or 1),
+                        "workers": min(len(starts), resolve_workers(workers)),
                         "best_start": {"index": best, "name": starts[best].name, "cost": results[best].cost},
                         "starts": [{"name": s.name, "cost": r.cost, "status": r.status, "iterations": r.iterations,
                                     "solve_time_s": r.wall_time_s} for s, r in zip(starts, results)]}

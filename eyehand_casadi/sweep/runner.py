@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..config import ConfigError
+from ..executors import resolve_workers
 from ..io import OutputError, RunDirectory, one_line, write_json_atomic, write_yaml_atomic
 from .jobs import JOBS
 from .spec import Cell
@@ -233,9 +234,9 @@ def local_cluster(workers: int | None = None):
     import dask
     from distributed import LocalCluster
 
-    n = workers or os.cpu_count() or 1
+    n = resolve_workers(workers or 0)
     # non-daemonic workers may fork (search.workers > 1 inside a cell)
     with dask.config.set({"distributed.worker.daemon": False}):
         # preload: each worker imports the package (CasADi, numpy, ...) when it starts, not in its first cell
-        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                             silence_logs=logging.CRITICAL, preload=["eyehand_casadi.sweep.runner"])
