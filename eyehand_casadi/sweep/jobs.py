@@ -1,4 +1,5 @@
 """The job of a sweep's cell: a function (config, options, write_dir) -> the row's result fields.
+The options' names are checked against JOB_OPTIONS when the spec is read (sweep/spec.py).
 
 Each job writes its run's files into `write_dir` (the usual summary.json, solution.npz,
 config.yaml, ...) through the same pipeline step as its command, and returns the fields of the
@@ -47,17 +48,12 @@ def solve_fields(summary: dict) -> dict:
 def solve_job(cfg: dict, options: dict, write_dir: Path) -> dict:
     from ..pipeline import run_solve
 
-    if options:
-        raise ConfigError(f"options.{next(iter(options))}: unknown option of the job solve (it has none)")
     return solve_fields(run_solve(cfg, None, echo=_silent, write_dir=write_dir).summary)
 
 
 def compare_job(cfg: dict, options: dict, write_dir: Path) -> dict:
     from ..pipeline import check_compare_config, run_compare
 
-    unknown = [k for k in options if k not in ("solvers", "cold")]
-    if unknown:
-        raise ConfigError(f"options.{unknown[0]}: unknown option of the job compare; expected solvers, cold")
     check_compare_config(cfg)
     report = run_compare(cfg, None, solvers=tuple(options.get("solvers", ("ipopt",))),
                          cold=bool(options.get("cold", True)), echo=_silent, write_dir=write_dir)
@@ -70,11 +66,9 @@ def dense_job(cfg: dict, options: dict, write_dir: Path) -> dict:
     from ..io import write_json_atomic, write_yaml_atomic
     from .dense import check_scene, dense_fields
 
-    unknown = [k for k in options if k != "starts"]
     starts = options.get("starts", 200)
-    if unknown or not (isinstance(starts, int) and not isinstance(starts, bool) and 0 <= starts <= 100_000):
-        raise ConfigError(f"options.{unknown[0] if unknown else 'starts'}: the job dense has one option, "
-                          "starts: an integer from 0 to 100000")
+    if not (isinstance(starts, int) and not isinstance(starts, bool) and 0 <= starts <= 100_000):
+        raise ConfigError("options.starts: the job dense has one option, starts: an integer from 0 to 100000")
     check = check_scene(cfg, starts, cfg["seed"])
     write_yaml_atomic(write_dir / "config.yaml", cfg)
     write_json_atomic(write_dir / "dense.json", check)
