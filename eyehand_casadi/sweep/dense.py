@@ -18,6 +18,10 @@ REFINE_DENSE = 3  # the dense search's best plans (one per order and routes) who
 SHORT = {"start": "S", "right_gate": "R", "left_gate": "L", "target": "T"}
 
 
+def _quiet(msg: str):
+    pass
+
+
 def plan_facts(problem, result) -> dict:
     from ..analysis.metrics import analyse
     from ..pipeline import solution_arrays
@@ -32,18 +36,18 @@ def plan_facts(problem, result) -> dict:
 
 def check_scene(cfg: dict, n_starts: int, seed: int) -> dict:
     """The search and the dense search on the scene of `cfg` (module docstring)."""
-    from ..pipeline import build, local_solver
-    from ..search import Search, StartRunner, best_index, distinct_best, random_starts, run_search
+    from ..pipeline import build, local_solver, search_plans
+    from ..search import Search, StartRunner, best_index, distinct_best, random_starts
 
-    problem, _ = build(cfg, echo=lambda m: None)
-    solve = local_solver(cfg, problem, None, 0, lambda m: None)
+    problem, _ = build(cfg, echo=_quiet)
+    solve = local_solver(cfg, problem, None, 0, _quiet)
     workers = cfg["search"]["workers"]
     t0 = time.perf_counter()
-    ours = run_search(problem, cfg["search"], solve, workers, echo=lambda m: None)
+    ours = search_plans(cfg, problem, _quiet, _quiet)  # the config's search as eyehand-solve runs it
     t_ours = time.perf_counter() - t0
     t0 = time.perf_counter()
     with StartRunner(solve, workers) as runner:
-        search = Search(problem, cfg["search"], runner, echo=lambda m: None)
+        search = Search(problem, cfg["search"], runner, echo=_quiet)
         search.solve(random_starts(problem, cfg["search"], np.random.default_rng(seed), n_starts), report=False)
         n_converged = int(sum(r.converged for r in search.results))
         for i in distinct_best(search, REFINE_DENSE):
