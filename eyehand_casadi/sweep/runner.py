@@ -34,6 +34,13 @@ from .table import write_table
 
 ERROR = "error"
 PENDING = "pending"
+# The embedded cluster runs one solve per core, so what dask's own threads take is taken from the
+# solves (scripts/bench_sweep.py): no statistical profiler (a stack sample every 10 ms; it feeds
+# only the dashboard, which is not served), and the event-loop, system and memory monitors at
+# 0.5-5 s instead of 20-500 ms.  Workers are not daemons, so a cell may fork (search.workers > 1).
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.daemon": False, "distributed.worker.profile.enabled": False,
+                        "distributed.admin.tick.interval": "500ms", "distributed.admin.system-monitor.interval": "5s",
+                        "distributed.worker.memory.monitor-interval": "5s"}
 
 
 @dataclass
@@ -235,8 +242,8 @@ def local_cluster(workers: int | None = None):
     from distributed import LocalCluster
 
     n = resolve_workers(workers or 0)
-    # non-daemonic workers may fork (search.workers > 1 inside a cell)
-    with dask.config.set({"distributed.worker.daemon": False}):
-        # preload: each worker imports the package (CasADi, numpy, ...) when it starts, not in its first cell
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
+        # preload: each worker imports what a cell runs (CasADi, numpy, the pipeline) when it starts,
+        # not in its first cell
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                            silence_logs=logging.CRITICAL, preload=["eyehand_casadi.sweep.runner"])
+                            silence_logs=logging.CRITICAL, preload=["eyehand_casadi.sweep.runner", "eyehand_casadi.pipeline"])
