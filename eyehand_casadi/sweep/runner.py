@@ -37,10 +37,14 @@ PENDING = "pending"
 # The embedded cluster runs one solve per core, so what dask's own threads take is taken from the
 # solves (scripts/bench_sweep.py): no statistical profiler (a stack sample every 10 ms; it feeds
 # only the dashboard, which is not served), and the event-loop, system and memory monitors at
-# 0.5-5 s instead of 20-500 ms.  Workers are not daemons, so a cell may fork (search.workers > 1).
+# 0.5-5 s instead of 20-500 ms; and glibc's malloc left as it is: dask sets MALLOC_TRIM_THRESHOLD_
+# to 64 kB (to return memory to the OS sooner), which also turns off glibc's adaptive mmap
+# threshold, so every array over 128 kB (a plan's gains at N = 150) is mapped and page-faulted
+# afresh: ~10% slower solves.  Workers are not daemons, so a cell may fork (search.workers > 1).
 LOCAL_CLUSTER_CONFIG = {"distributed.worker.daemon": False, "distributed.worker.profile.enabled": False,
                         "distributed.admin.tick.interval": "500ms", "distributed.admin.system-monitor.interval": "5s",
-                        "distributed.worker.memory.monitor-interval": "5s"}
+                        "distributed.worker.memory.monitor-interval": "5s",
+                        "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 
 
 @dataclass
