@@ -186,6 +186,10 @@ def test_trial_i_depends_only_on_seed_and_i(setup):
     again = np.random.default_rng(a.seeds[4])  # trial 4's stream, drawn again from its SeedSequence
     again.standard_normal(14)
     assert np.array_equal(again.standard_normal(a.process[4].shape), a.process[4])
+    tail = sample_worlds(problem, 2, seed=9, first=3)  # a chunk drawn by itself (a dask worker's slice)
+    assert list(tail.trial_index) == [3, 4]
+    for name in ("x0_true", "process", "observation"):
+        assert np.array_equal(getattr(tail, name), getattr(a.subset(slice(3, 5)), name))
 
 
 def test_world_overrides_scale_the_prior_and_fix_the_scene(setup):

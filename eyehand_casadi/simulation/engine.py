@@ -33,6 +33,7 @@ Signatures:
     TrialEngine(problem, codegen=CodegenOptions(), workers=1, solver_factory=None, block=50, log=None,
                 replanner=None)
         .run(plan, policy, worlds, *, replan_every=5, chunk=None, executor=None) -> TrialBatch
+        .run_part(plan, policy, worlds, replan_every=5) -> part;  join_parts([part, ...], policy) -> TrialBatch
     nees_band(trials, dof=14, level=0.95) -> (lo, hi) of the trial-average NEES at one time
     default_solver_factory(codegen=CodegenOptions(), options=None) -> (OptimalControlProblem -> DDPSolver)
     horizon_problem(problem, N_remaining, x0) -> OptimalControlProblem
@@ -43,10 +44,11 @@ times; `simulate_trials` builds one per call.
 info["gains"]); one is built per remaining horizon and reused for every trial (its ocp.x0 is set to
 the trial's belief before each solve).  `executor`: an object with `map(fn, items) -> list` (order
 kept); None: threads in the generated map (open_loop, feedback) or forked local processes
-(replan, `executors.LocalExecutor`); `chunk`: trials per executor item.  The functions handed to `map`
-are closures over the engine (fine for forked processes; an executor that pickles its functions,
-e.g. dask, cannot take them yet).  The results do not depend on workers, chunk, block or executor
-(tested).
+(replan, `executors.LocalExecutor`); `chunk`: trials per executor item.  The functions `run` hands
+to `map` are closures over the engine (inherited by forked processes, not picklable); on a dask
+cluster a picklable job builds the engine once per worker and calls `run_part` on its chunk, and
+`join_parts` joins the chunks (pipeline.WorkerTrials).  The results do not depend on workers,
+chunk, block or executor (tested).
 """
 from __future__ import annotations
 
@@ -443,8 +445,8 @@ def _chunks(T: int, size: int) -> list[slice]:
     return [slice(a, min(a + size, T)) for a in range(0, T, size)]
 
 
-def _batch(parts: list, policy: str) -> TrialBatch:
-    """One TrialBatch of the chunks' (X, Bel, U, NEES, info), in trial order."""
+def join_parts(parts: list, policy: str) -> TrialBatch:
+    """One TrialBatch of the chunks' parts (X, Bel, U, NEES, info; `TrialEngine.run_part`), in trial order."""
     X, Bel, U, nees = (parts[0][j] if len(parts) == 1 else np.concatenate([p[j] for p in parts]) for j in range(4))
     info: dict = {}
     for p in parts:
@@ -495,25 +497,32 @@ class TrialEngine:
         for t0 in range(replan_every, N, replan_every):  # one solver per remaining horizon, inherited by forks
             self.replanner.solver(N - t0)
 
+    def run_part(self, plan, policy: str, worlds: TrialWorlds, replan_every: int = 5) -> tuple:
+        """The trials of `worlds` (e.g. one chunk) in this process: (X, Bel, U, NEES, info), which
+        `join_parts` makes a TrialBatch.  A picklable job that builds the engine once per worker
+        and calls this is how the trials run on a cluster (pipeline.WorkerTrials)."""
+        plan = _checked(self.problem, plan, policy, worlds, replan_every)
+        self.prepare(policy, replan_every)
+        if policy != "replan":
+            return _full_horizon(self.problem, plan, worlds, self.runner)
+        return _replan(self.problem, plan, worlds, self.serial_runner, self.replanner, replan_every)
+
     def run(self, plan, policy: str, worlds: TrialWorlds, *, replan_every: int = 5, chunk: int | None = None,
             executor=None) -> TrialBatch:
         """The trials of `worlds` under `policy` (module docstring); chunk: trials per job."""
         plan = _checked(self.problem, plan, policy, worlds, replan_every)
         chunk = _check_int("chunk", chunk, allow_none=True)
         T = worlds.trials
-        self.prepare(policy, replan_every)
+        self.prepare(policy, replan_every)  # before forking: the workers inherit what it builds
+        run = lambda sl: self.run_part(plan, policy, worlds.subset(sl), replan_every)  # noqa: E731
         if policy != "replan":
-            size = chunk or T
-            run = lambda sl: _full_horizon(self.problem, plan, worlds.subset(sl), self.runner)  # noqa: E731
-            parts = executor.map(run, _chunks(T, size)) if executor is not None else [run(sl) for sl in _chunks(T, size)]
-            return _batch(parts, policy)
-        size = chunk or math.ceil(T / (self.workers if executor is None else 1))
-        run = lambda sl: _replan(self.problem, plan, worlds.subset(sl), self.serial_runner, self.replanner,  # noqa: E731
-                                 replan_every)
+            chunks = _chunks(T, chunk or T)
+            return join_parts(executor.map(run, chunks) if executor is not None else [run(sl) for sl in chunks], policy)
+        chunks = _chunks(T, chunk or math.ceil(T / (self.workers if executor is None else 1)))
         if executor is not None:
-            return _batch(executor.map(run, _chunks(T, size)), policy)
+            return join_parts(executor.map(run, chunks), policy)
         with LocalExecutor(self.workers) as pool:
-            return _batch(pool.map(run, _chunks(T, size)), policy)
+            return join_parts(pool.map(run, chunks), policy)
 
 
 def simulate_trials(problem: EyeHandProblem, plan, policy: str, worlds: TrialWorlds, *, replan_every: int = 5,
@@ -533,6 +542,6 @@ def reference_trials(problem: EyeHandProblem, plan, policy: str, worlds: TrialWo
     plan = _checked(problem, plan, policy, worlds, replan_every)
     runner = numpy_runner(problem, observation_noise_at)
     if policy != "replan":
-        return _batch([_full_horizon(problem, plan, worlds, runner)], policy)
+        return join_parts([_full_horizon(problem, plan, worlds, runner)], policy)
     replanner = Replanner(problem, solver_factory or default_solver_factory())
-    return _batch([_replan(problem, plan, worlds, runner, replanner, replan_every)], policy)
+    return join_parts([_replan(problem, plan, worlds, runner, replanner, replan_every)], policy)

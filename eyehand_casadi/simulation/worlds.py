@@ -9,7 +9,7 @@ Signatures:
 
     TrialWorlds(x0_true (T, 17), process (T, N, 14), observation (T, N, 14), seed, trial_index (T,));
         .seeds (each trial's SeedSequence), .subset(index), .trials, .N
-    sample_worlds(problem, trials, seed, world=None) -> TrialWorlds
+    sample_worlds(problem, trials, seed, world=None, first=0) -> TrialWorlds   # trials first .. first+T-1
     zero_noise_worlds(problem, trials) -> TrialWorlds
     prior_covariance(problem) -> (14, 14)
 
@@ -122,9 +122,13 @@ def _world_settings(world) -> tuple[float, np.ndarray | None]:
     return float(scale), None if scene is None else _fixed_scene(scene)
 
 
-def sample_worlds(problem: EyeHandProblem, trials: int, seed: int, world: Mapping | None = None) -> TrialWorlds:
-    """T true worlds from the planner's prior (or `world`'s variant of it), see the module docstring."""
+def sample_worlds(problem: EyeHandProblem, trials: int, seed: int, world: Mapping | None = None,
+                  first: int = 0) -> TrialWorlds:
+    """T true worlds from the planner's prior (or `world`'s variant of it), see the module docstring:
+    trials first, ..., first + T - 1 (a chunk of a larger sample is the same as its subset)."""
     trials = _check_trials(trials)
+    if isinstance(first, bool) or not isinstance(first, (int, np.integer)) or first < 0:
+        raise ValueError(f"first: expected an integer >= 0, got {first!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
     scale, fixed = _world_settings(world)
@@ -135,14 +139,15 @@ def sample_worlds(problem: EyeHandProblem, trials: int, seed: int, world: Mappin
     process = np.empty((trials, N, n_unc))
     observation = np.empty((trials, N, n_unc))
     unc = list(layout.UNCERTAIN_COORDS)
-    for i in range(trials):
-        rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(i,)))
-        x0[i, unc] += root @ rng.standard_normal(n_unc)
-        process[i] = rng.standard_normal((N, n_unc))
-        observation[i] = rng.standard_normal((N, n_unc))
+    index = np.arange(first, first + trials)
+    for j, i in enumerate(index):
+        rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(int(i),)))
+        x0[j, unc] += root @ rng.standard_normal(n_unc)
+        process[j] = rng.standard_normal((N, n_unc))
+        observation[j] = rng.standard_normal((N, n_unc))
     if fixed is not None:
         x0[:, layout.TARGET:] = fixed
-    return TrialWorlds(x0, process, observation, int(seed), np.arange(trials))
+    return TrialWorlds(x0, process, observation, int(seed), index)
 
 
 def zero_noise_worlds(problem: EyeHandProblem, trials: int = 1) -> TrialWorlds:
