@@ -217,6 +217,8 @@ SCHEMA: dict[str, Any] = {
         "policy": Field("str", choices=POLICIES),
         "replan_every": Field("int", lambda n: 1 <= n <= 100_000, "an integer from 1 to 100000 (steps between re-solves)"),
         "workers": Field("int", lambda n: 0 <= n <= 1024, "an integer from 0 to 1024 (0: all cores)"),
+        "executor": Field("str", choices=EXECUTORS),
+        "scheduler": Field("null_str"),
     },
     "world": {
         "prior_scale": between(1e-6, 1e6, "a factor on the prior's variances"),
@@ -569,9 +571,10 @@ def apply_overrides(cfg: dict, overrides: list[str] | tuple[str, ...] | dict = (
         _apply_override(raw, key, value)
     cfg = _validate(raw, SCHEMA)
     _check_scene(cfg)
-    if cfg["search"]["executor"] == "dask" and not cfg["search"]["scheduler"]:
-        raise ConfigError("search.scheduler: expected the dask scheduler's address (tcp://HOST:PORT) "
-                          "for search.executor dask")
+    for section, what in (("search", "starts"), ("simulate", "trials")):
+        if cfg[section]["executor"] == "dask" and not cfg[section]["scheduler"]:
+            raise ConfigError(f"{section}.scheduler: expected the dask scheduler's address (tcp://HOST:PORT) "
+                              f"for {section}.executor dask (where the {what} run)")
     if cfg["search"]["init"] is not None:
         load_init_controls(cfg)
     return cfg

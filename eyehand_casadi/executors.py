@@ -1,7 +1,8 @@
 """Executors: many independent calls of one function, on local processes or on a dask cluster.
 
-Both have one method, `map(fn, items) -> list` (results in the order of `items`), and `close()`;
-both are context managers.  The search's starts (eyehand_casadi/search.py), the sweep's cells
+Both have one method, `map(fn, items, on_done=None) -> list` (results in the order of `items`;
+`on_done(i)` is called in this process as item i's result arrives, e.g. for progress), and
+`close()`; both are context managers.  The search's starts (eyehand_casadi/search.py), the sweep's cells
 (eyehand_casadi/sweep/) and the closed-loop trials take an executor, so that one of them runs on
 a laptop's cores or on a cluster by changing one object.
 
@@ -50,6 +51,10 @@ def sendable(e: Exception) -> Exception:
         return RuntimeError(f"{type(e).__name__}: {e}")
 
 
+def _nothing(i: int):
+    pass
+
+
 def _worker(fn, jobs, results):
     """A forked worker: calls fn on the jobs (i, item) until None, putting (i, result, error) back."""
     for i, item in iter(jobs.get, None):
@@ -79,10 +84,14 @@ class LocalExecutor:
             p.start()
         self._fn = fn
 
-    def map(self, fn: Callable, items: Iterable) -> list:
-        items = list(items)
+    def map(self, fn: Callable, items: Iterable, on_done: Callable[[int], None] | None = None) -> list:
+        items, on_done = list(items), on_done or _nothing
         if self.workers <= 1 or len(items) <= 1:
-            return [fn(item) for item in items]
+            out = []
+            for i, item in enumerate(items):
+                out.append(fn(item))
+                on_done(i)
+            return out
         if self._procs and self._fn is not fn:
             self.close()
         if not self._procs:
@@ -103,6 +112,7 @@ class LocalExecutor:
                 self.close()
                 raise err
             done[i] = res
+            on_done(i)
         return [done[i] for i in range(len(items))]
 
     def close(self):
@@ -146,12 +156,22 @@ class DaskExecutor:
         self._own = client is None
         self.client = client if client is not None else connect(address, timeout)
 
-    def map(self, fn: Callable, items: Iterable) -> list:
+    def map(self, fn: Callable, items: Iterable, on_done: Callable[[int], None] | None = None) -> list:
+        from distributed import as_completed
+
         items = list(items)
         if not items:
             return []
         futures = self.client.map(fn, items, pure=False)
-        return self.client.gather(futures)
+        index = {f.key: i for i, f in enumerate(futures)}
+        try:
+            for fut in as_completed(futures, loop=self.client.loop):
+                fut.result()  # the first task that fails raises here
+                if on_done is not None:
+                    on_done(index[fut.key])
+            return self.client.gather(futures)
+        finally:
+            self.client.cancel(futures)
 
     def close(self):
         if self._own and self.client is not None:

@@ -254,39 +254,59 @@ def local_solver(cfg: dict, problem: EyeHandProblem, name: str | None = None, ve
     return nlp_solver(cfg, problem, name).solve
 
 
-class WorkerSolve:
-    """A picklable U0 -> SolverResult for the search's starts on dask workers: it carries the
-    config, and each worker builds the problem and solver once (the compiled libraries come from
-    the worker's disk cache) and keeps them on its dask Worker object for the later starts.
-    Outside a dask worker it builds them once per object."""
+def worker_store() -> dict | None:
+    """The dict this dask worker keeps for what is built once per worker (problems, solvers, trial
+    engines), None outside a dask worker."""
+    try:
+        from distributed import get_worker
 
-    def __init__(self, cfg: dict, name: str):
-        self.cfg, self.name = copy.deepcopy(cfg), name
+        return get_worker().__dict__.setdefault("eyehand_built", {})
+    except (ImportError, ValueError):  # not on a dask worker
+        return None
+
+
+class BuiltPerWorker:
+    """A picklable job for a dask cluster: it carries a config (and what `part` names), and builds
+    what it runs on (`build()`: a problem, a solver, a trial engine) once per dask worker, kept on
+    the Worker object for its later tasks; outside a dask worker, once per object.  The compiled
+    libraries come from the worker's disk cache (README, Sweeps)."""
+
+    def __init__(self, cfg: dict, part: str):
+        self.cfg, self.part = copy.deepcopy(cfg), part
         self.cfg["search"].update(executor="local", workers=1)
+        self.cfg["simulate"].update(executor="local", workers=1)
         self._local = None
 
     def __getstate__(self):
-        return {"cfg": self.cfg, "name": self.name, "_local": None}
+        return {**self.__dict__, "_local": None}
 
-    def _solver(self):
+    def build(self):
+        raise NotImplementedError
+
+    def built(self):
         import json
 
-        try:
-            from distributed import get_worker
-
-            store = get_worker().__dict__.setdefault("eyehand_solvers", {})
-        except (ImportError, ValueError):  # not on a dask worker
+        store = worker_store()
+        if store is None:
             if self._local is None:
-                self._local = local_solver(self.cfg, build(self.cfg, lambda m: None)[0], self.name, 0, lambda m: None)
+                self._local = self.build()
             return self._local
-        key = json.dumps([self.cfg, self.name], sort_keys=True, default=str)
+        key = json.dumps([type(self).__name__, self.cfg, self.part], sort_keys=True, default=str)
         if key not in store:
-            problem, _ = build(self.cfg, lambda m: None, print_once())
-            store[key] = local_solver(self.cfg, problem, self.name, 0, lambda m: None, print_once())
+            store[key] = self.build()
         return store[key]
 
+
+class WorkerSolve(BuiltPerWorker):
+    """A picklable U0 -> SolverResult for the search's starts on dask workers (part: the solver's
+    name)."""
+
+    def build(self):
+        problem, _ = build(self.cfg, lambda m: None, print_once())
+        return local_solver(self.cfg, problem, self.part, 0, lambda m: None, print_once())
+
     def __call__(self, U0: np.ndarray) -> SolverResult:
-        return self._solver()(U0)
+        return self.built()(U0)
 
 
 def search_executor(cfg: dict):
@@ -682,46 +702,99 @@ def world_setting(cfg: dict) -> dict:
 
 
 class ProgressMap:
-    """An executor for the trial engine (map(fn, items) -> list, order kept) that runs the items in
-    rounds of `workers` forked processes and reports after each round how many trials are done."""
+    """An executor for the trial engine (map(fn, items) -> list, order kept) that reports how many
+    of the `total` trials are done, through `echo`, as each item (a slice of trials) comes back."""
 
-    def __init__(self, workers: int, total: int, label: str, echo=log):
-        from .executors import LocalExecutor
-
-        self.pool, self.workers, self.total, self.label, self.echo = LocalExecutor(workers), workers, total, label, echo
+    def __init__(self, executor, total: int, label: str, echo=log):
+        self.executor, self.total, self.label, self.echo = executor, total, label, echo
 
     def map(self, fn, items) -> list:
-        items, out, done, t0 = list(items), [], 0, time.perf_counter()
-        try:  # the rounds share the forked workers (same fn); they end with the map
-            for i in range(0, len(items), self.workers):
-                part = items[i:i + self.workers]
-                out += self.pool.map(fn, part)
-                done += sum(len(range(*sl.indices(self.total))) for sl in part)
-                self.echo(f"  trials ({self.label}): {done}/{self.total}, {time.perf_counter() - t0:.1f} s")
-        finally:
-            self.pool.close()
-        return out
+        items, t0, done = list(items), time.perf_counter(), [0]
+
+        def on_done(i: int):
+            done[0] += len(range(*items[i].indices(self.total)))
+            self.echo(f"  trials ({self.label}): {done[0]}/{self.total}, {time.perf_counter() - t0:.1f} s")
+
+        return self.executor.map(fn, items, on_done)
 
 
-def run_trials(cfg: dict, planned: PlannedPolicy, worlds, label: str, echo=log):
-    """The trials of one planner in `worlds` (simulation.engine.simulate_trials) with the config's
-    policy, and their outcomes and aggregates; progress through `echo`."""
-    import math
+def trial_solver_factory(cfg: dict):
+    """ocp -> the config's DDP solver (DDP if solver.name is an NLP solver), for `replan`."""
+    method = cfg["solver"]["name"] if cfg["solver"]["name"] in METHODS else "ddp"
+    options, backend, codegen = ddp_options(cfg, method), ddp_backend(cfg), codegen_options(cfg)
+    return lambda ocp: DDPSolver(ocp, options, backend, codegen, log=lambda msg: None)
 
-    from .simulation.engine import simulate_trials
-    from .simulation.outcomes import aggregate, evaluate_trials
+
+class WorkerTrials(BuiltPerWorker):
+    """A picklable slice of trials -> the engine's part (TrialEngine.run_part) for the trials on
+    dask workers (part: the planner, `belief` or `certainty_equivalent`).  It carries the plan's
+    arrays; each worker builds the planner's problem and a one-process TrialEngine once, and draws
+    its slice's worlds itself (trial i's draws depend only on (seed, i): the same worlds as the
+    local run's)."""
+
+    def __init__(self, cfg: dict, which: str, arrays: dict):
+        super().__init__(cfg, which)
+        self.plan = {k: arrays[k] for k in ("controls", "belief", "gains") if k in arrays}
+
+    def build(self):
+        from .simulation.engine import TrialEngine
+
+        problem, _ = build(self.cfg, lambda m: None, print_once(),
+                           certainty_equivalent=self.part == "certainty_equivalent")
+        return problem, TrialEngine(problem, codegen_options(self.cfg), 1, trial_solver_factory(self.cfg))
+
+    def __call__(self, trials: slice) -> tuple:
+        from .simulation.worlds import sample_worlds
+
+        problem, engine = self.built()
+        sim = self.cfg["simulate"]
+        worlds = sample_worlds(problem, trials.stop - trials.start, self.cfg["seed"], world_setting(self.cfg),
+                               first=trials.start)
+        return engine.run_part(self.plan, sim["policy"], worlds, sim["replan_every"])
+
+
+def trials_executor(cfg: dict):
+    """The executor of the trials (simulate.executor): a LocalExecutor of simulate.workers, or a
+    DaskExecutor of simulate.scheduler (ConfigError naming it when it does not answer within a
+    few seconds: opened before the plans are solved)."""
+    from .executors import DaskExecutor, LocalExecutor, SchedulerError
 
     sim = cfg["simulate"]
-    workers, T = resolve_workers(sim["workers"]), worlds.trials
-    kwargs = {"replan_every": sim["replan_every"], "workers": workers, "codegen": codegen_options(cfg)}
-    if sim["policy"] == "replan":
-        method = cfg["solver"]["name"] if cfg["solver"]["name"] in METHODS else "ddp"
-        options = ddp_options(cfg, method)
-        kwargs.update(solver_factory=lambda ocp: DDPSolver(ocp, options, ddp_backend(cfg), codegen_options(cfg),
-                                                           log=lambda msg: None),
-                      executor=ProgressMap(workers, T, label, echo), chunk=max(1, math.ceil(T / (10 * workers))))
-    t0 = time.perf_counter()
-    batch = simulate_trials(planned.problem, planned.arrays, sim["policy"], worlds, **kwargs)
+    if sim["executor"] != "dask":
+        return LocalExecutor(resolve_workers(sim["workers"]))
+    try:
+        return DaskExecutor(address=sim["scheduler"])
+    except SchedulerError as e:
+        raise config_mod.ConfigError(f"simulate.scheduler: {e}")
+
+
+def run_trials(cfg: dict, planned: PlannedPolicy, worlds, which: str, executor, echo=log):
+    """The trials of one planner (`which`, of PLANNERS) in `worlds` with the config's policy, on
+    `executor` (trials_executor), and their outcomes and aggregates; progress through `echo`.
+    Local: simulation.engine.simulate_trials on this machine (threads of the generated map; forked
+    processes of `executor` for replan); dask: slices of trials as tasks of the cluster
+    (WorkerTrials), the same trials' results."""
+    import math
+
+    from .executors import DaskExecutor
+    from .simulation.engine import join_parts, simulate_trials
+    from .simulation.outcomes import aggregate, evaluate_trials
+
+    sim, label = cfg["simulate"], which.replace("_", " ")
+    T, t0 = worlds.trials, time.perf_counter()
+    progress = ProgressMap(executor, T, label, echo)
+    if isinstance(executor, DaskExecutor):
+        workers = max(1, len(executor.client.scheduler_info()["workers"]))
+        size = max(1, math.ceil(T / (4 * workers)))  # a few slices per worker, for balance
+        slices = [slice(a, min(a + size, T)) for a in range(0, T, size)]
+        batch = join_parts(progress.map(WorkerTrials(cfg, which, planned.arrays), slices), sim["policy"])
+    else:
+        workers = resolve_workers(sim["workers"])
+        kwargs = {"replan_every": sim["replan_every"], "workers": workers, "codegen": codegen_options(cfg)}
+        if sim["policy"] == "replan":
+            kwargs.update(solver_factory=trial_solver_factory(cfg), chunk=max(1, math.ceil(T / (10 * workers))),
+                          executor=progress)
+        batch = simulate_trials(planned.problem, planned.arrays, sim["policy"], worlds, **kwargs)
     elapsed = time.perf_counter() - t0
     outcomes = evaluate_trials(planned.problem, planned.problem.times(), batch.true_states, batch.controls,
                                cfg["scene"]["obstacle_size"])
@@ -771,6 +844,7 @@ def simulate_settings(cfg: dict, from_dir: Path | None) -> dict:
     sim = cfg["simulate"]
     return {"trials": sim["trials"], "policy": sim["policy"], "replan_every": sim["replan_every"],
             "seed": cfg["seed"], "world": cfg["world"], "workers": resolve_workers(sim["workers"]),
+            "executor": sim["executor"], "scheduler": sim["scheduler"],
             "N": cfg["horizon"]["N"], "tau": cfg["horizon"]["tau"], "belief": cfg["belief"],
             "obstacle_size": cfg["scene"]["obstacle_size"], "from": None if from_dir is None else str(from_dir)}
 
@@ -800,12 +874,13 @@ def run_simulate(cfg: dict, config_path: str | None, from_dir: str | None = None
     sim = cfg["simulate"]
     echo(f"eyehand-simulate: belief {cfg['belief']}, N = {cfg['horizon']['N']}, tau = {cfg['horizon']['tau']} s; "
          f"{sim['trials']} trials per planner, policy {sim['policy']}, seed {cfg['seed']}")
-    planned = {which: plan_policy(cfg, which, source, echo, warn_once) for which in PLANNERS}
-    worlds = sample_worlds(planned["belief"].problem, sim["trials"], cfg["seed"], world_setting(cfg))
-    batches, outcomes, planners = {}, {}, {}
-    for which in PLANNERS:
-        batches[which], outcomes[which], planners[which] = run_trials(cfg, planned[which], worlds,
-                                                                      which.replace("_", " "), echo)
+    with trials_executor(cfg) as executor:
+        planned = {which: plan_policy(cfg, which, source, echo, warn_once) for which in PLANNERS}
+        worlds = sample_worlds(planned["belief"].problem, sim["trials"], cfg["seed"], world_setting(cfg))
+        batches, outcomes, planners = {}, {}, {}
+        for which in PLANNERS:
+            batches[which], outcomes[which], planners[which] = run_trials(cfg, planned[which], worlds, which,
+                                                                          executor, echo)
     report = {"settings": simulate_settings(cfg, source),
               "plans": {which: planned[which].summary for which in PLANNERS},
               "planners": planners,

@@ -149,6 +149,39 @@ def test_the_benefit_holds_with_the_feedback_policy_too(feedback_run):
     assert failure["difference_ci95"][1] < 0 and failure["mcnemar"]["p_two_sided"] < 0.05
 
 
+@pytest.fixture(scope="module")
+def scheduler():
+    """The address of a LocalCluster of 2 worker processes (as `dask scheduler` + `dask worker`)."""
+    from distributed import Client
+
+    from eyehand_casadi.sweep.runner import local_cluster
+
+    with local_cluster(2) as cluster, Client(cluster, set_as_default=False) as client:
+        yield cluster.scheduler_address, client
+
+
+@pytest.mark.parametrize("policy", ["replan", "feedback"])
+def test_trials_on_a_dask_cluster_equal_the_local_ones(simulated, feedback_run, cheap_config, scheduler, tmp_path,
+                                                       policy):
+    """simulate.executor dask: slices of trials as tasks of the cluster, each worker building the
+    engine once and drawing its slice's worlds itself; trials.npz equals the local run's trials."""
+    address, client = scheduler
+    out = tmp_path / "dask"
+    proc = _run("--config", str(cheap_config), "--from", str(simulated[0]), "--out", str(out), "--policy", policy,
+                "--trials", "12", "--no-figures", "--set", "simulate.executor=dask", "--set", f"simulate.scheduler={address}")
+    assert proc.returncode == 0, proc.stderr
+    assert "trials (belief): 12/12" in proc.stdout and "trials (certainty equivalent): 12/12" in proc.stdout
+    report = json.loads((out / "simulation.json").read_text())
+    assert report["settings"]["executor"] == "dask" and report["settings"]["policy"] == policy
+    local = _arrays((simulated[0] if policy == "replan" else feedback_run) / "trials.npz")
+    remote = _arrays(out / "trials.npz")
+    for pre in ("belief", "ce"):
+        for name in ("true_states", "beliefs", "controls", "nees", "success", "collision"):
+            np.testing.assert_array_equal(remote[f"{pre}_{name}"], local[f"{pre}_{name}"][:12], err_msg=f"{pre}_{name}")
+    built = client.run(lambda dask_worker: [k for k in getattr(dask_worker, "eyehand_built", {}) if "WorkerTrials" in k])
+    assert sum(len(v) for v in built.values()) >= 2  # the trials ran on the workers (both planners' engines)
+
+
 def _one_line_error(proc, *words):
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -168,6 +201,9 @@ def _one_line_error(proc, *words):
     (["--set", "world.scene={target: [0.5, 1.9], gates: {left: [[0.42, 0.7], [0.46, 0.7]], "
               "right: [[0.63, 0.4], [0.67, 0.4]]}}"], ["world.scene.target"]),
     (["--set", "solver.name=ipopt"], ["simulate.policy", "gains"]),
+    (["--set", "simulate.executor=dask"], ["simulate.scheduler", "tcp://HOST:PORT"]),
+    (["--set", "simulate.executor=dask", "--set", "simulate.scheduler=tcp://127.0.0.1:9"],
+     ["simulate.scheduler", "cannot reach"]),
 ])
 def test_bad_input_is_one_line_and_exit_2(cheap_config, tmp_path, args, words):
     out = tmp_path / "out"
@@ -193,7 +229,8 @@ def test_a_from_directory_must_hold_a_plan_of_the_same_config(simulated, cheap_c
 
 def test_the_config_sections_have_their_defaults_in_the_packaged_yaml():
     cfg = load_config(None)
-    assert set(cfg["simulate"]) == {"trials", "policy", "replan_every", "workers"}
+    assert set(cfg["simulate"]) == {"trials", "policy", "replan_every", "workers", "executor", "scheduler"}
+    assert cfg["simulate"]["executor"] == "local" and cfg["simulate"]["scheduler"] is None
     assert set(cfg["world"]) == {"prior_scale", "scene"} and cfg["world"]["scene"] is None
     fixed = load_config(None, ["world.scene={target: [0.5, 0.9], gates: {left: [[0.42, 0.7], [0.46, 0.7]], "
                                "right: [[0.63, 0.4], [0.67, 0.4]]}}"])

@@ -131,9 +131,14 @@ def test_the_dask_executor_keeps_order_and_the_search_gives_the_local_result(cli
     from eyehand_casadi.search import run_search
 
     ex = DaskExecutor(client=client)
-    assert ex.map(abs, [-3, 2, -1, 0]) == [3, 2, 1, 0]
-    with LocalExecutor(2) as local:
-        assert local.map(abs, [-3, 2, -1, 0]) == [3, 2, 1, 0]
+    done = []
+    assert ex.map(abs, [-3, 2, -1, 0], done.append) == [3, 2, 1, 0]
+    assert sorted(done) == [0, 1, 2, 3]  # on_done once per item, as it arrives
+    for workers in (1, 2):
+        with LocalExecutor(workers) as local:
+            done = []
+            assert local.map(abs, [-3, 2, -1, 0], done.append) == [3, 2, 1, 0]
+            assert sorted(done) == [0, 1, 2, 3]
     cfg = load_config(None, cheap + ["search.enabled=true", "search.lead_times_s=[1.0]", "search.target_delays_s=[0.0]",
                                      "search.routes=[[through, through]]", "search.refine_plans=0"])
     problem, _ = build(cfg, echo=lambda m: None)

@@ -143,6 +143,8 @@ simulate:                    # eyehand-simulate: the plan executed in sampled tr
                              # belief plans went around a gate in 43 of 100 trials and the benefit over certainty equivalence
                              # vanished; every 15 or 30 it holds (README, Closed loop)
   workers: 0                 # threads (open_loop, feedback) or processes (replan) for the trials; 0: all cores
+  executor: local            # where the trials run: local (this machine, `workers`) or dask (the cluster at `scheduler`)
+  scheduler: null            # the dask scheduler's address, tcp://HOST:PORT (README, sweeps), for executor dask
 
 world:                       # the true worlds of the trials; the defaults draw them from the planner's own prior
   prior_scale: 1.0           # the true initial state is drawn with the prior's covariance times this (< 1: a world narrower than
