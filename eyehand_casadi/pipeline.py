@@ -5,6 +5,7 @@ solvers, the analysis and the output files together.
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import datetime as _dt
 import functools
@@ -299,26 +300,31 @@ class BuiltPerWorker:
 
 class WorkerSolve(BuiltPerWorker):
     """A picklable U0 -> SolverResult for the search's starts on dask workers (part: the solver's
-    name)."""
+    name; marginal: on the problem without its correlations, the surrogate's)."""
+
+    def __init__(self, cfg: dict, name: str, marginal: bool = False):
+        super().__init__(cfg, f"{name} marginal" if marginal else name)
+        self.name, self.marginal = name, marginal
 
     def build(self):
-        problem, _ = build(self.cfg, lambda m: None, print_once())
-        return local_solver(self.cfg, problem, self.part, 0, lambda m: None, print_once())
+        problem, _ = build(self.cfg, lambda m: None, print_once(), marginal=self.marginal)
+        return local_solver(self.cfg, problem, self.name, 0, lambda m: None, print_once())
 
     def __call__(self, U0: np.ndarray) -> SolverResult:
         return self.built()(U0)
 
 
-def search_executor(cfg: dict):
-    """The executor of the search's starts (search.executor): None = forked local processes."""
-    if cfg["search"]["executor"] != "dask":
+def dask_executor(cfg: dict, section: str):
+    """The DaskExecutor of `section`'s scheduler (search or simulate) when its executor is dask,
+    else None; an unreachable scheduler is a ConfigError naming `section`.scheduler (within 5 s)."""
+    if cfg[section]["executor"] != "dask":
         return None
     from .executors import DaskExecutor, SchedulerError
 
     try:
-        return DaskExecutor(address=cfg["search"]["scheduler"])
+        return DaskExecutor(address=cfg[section]["scheduler"])
     except SchedulerError as e:
-        raise config_mod.ConfigError(f"search.scheduler: {e}")
+        raise config_mod.ConfigError(f"{section}.scheduler: {e}")
 
 
 class Plan(NamedTuple):
@@ -332,22 +338,24 @@ class Plan(NamedTuple):
 
 
 def search_plans(cfg: dict, problem: EyeHandProblem, echo=log, warn=warn, init_U0=None) -> SearchResult:
-    """The config's search with its local solver; for the full belief with `search.surrogate`, on
-    the marginal problem in the isotropic belief first (search.run_surrogate_search)."""
+    """The config's search with its local solver, the starts on search.executor; for the full
+    belief with `search.surrogate`, on the marginal problem in the isotropic belief first
+    (search.run_surrogate_search)."""
     sc, name = cfg["search"], cfg["solver"]["name"]
-    if not (sc["surrogate"] and cfg["belief"] == "full"):
-        executor = search_executor(cfg)
-        if executor is None:
-            return run_search(problem, sc, local_solver(cfg, problem, name, 0, echo, warn), sc["workers"], echo, init_U0)
-        with executor:  # the starts as tasks of the dask cluster (the surrogate's search stays local)
-            return run_search(problem, sc, WorkerSolve(cfg, name), sc["workers"], echo, init_U0, executor)
-    solve = local_solver(cfg, problem, name, 0, echo, warn)
-    stand_in_cfg = {**cfg, "belief": SURROGATE_BELIEF}
-    echo(f"search: on the surrogate (the scene's correlations dropped, belief {SURROGATE_BELIEF}), then "
-         f"its best {sc['surrogate_plans']} plans re-solved in the full belief")
-    stand_in, _ = build(stand_in_cfg, echo, warn, marginal=True)
-    return run_surrogate_search(problem, stand_in, sc, solve, local_solver(stand_in_cfg, stand_in, name, 0, echo, warn),
-                                sc["workers"], echo, init_U0)
+    executor = dask_executor(cfg, "search")  # None: StartRunner's forked local processes
+
+    def solver_of(c: dict, p: EyeHandProblem, marginal: bool = False):  # on a cluster: its picklable twin
+        return local_solver(c, p, name, 0, echo, warn) if executor is None else WorkerSolve(c, name, marginal)
+
+    with executor or contextlib.nullcontext():
+        if not (sc["surrogate"] and cfg["belief"] == "full"):
+            return run_search(problem, sc, solver_of(cfg, problem), sc["workers"], echo, init_U0, executor)
+        stand_in_cfg = {**cfg, "belief": SURROGATE_BELIEF}
+        echo(f"search: on the surrogate (the scene's correlations dropped, belief {SURROGATE_BELIEF}), then "
+             f"its best {sc['surrogate_plans']} plans re-solved in the full belief")
+        stand_in, _ = build(stand_in_cfg, echo, warn, marginal=True)
+        return run_surrogate_search(problem, stand_in, sc, solver_of(cfg, problem), solver_of(stand_in_cfg, stand_in, True),
+                                    sc["workers"], echo, init_U0, executor)
 
 
 def solve_plan(cfg: dict, problem: EyeHandProblem, echo=log, warn=warn) -> Plan:
@@ -754,18 +762,12 @@ class WorkerTrials(BuiltPerWorker):
 
 
 def trials_executor(cfg: dict):
-    """The executor of the trials (simulate.executor): a LocalExecutor of simulate.workers, or a
-    DaskExecutor of simulate.scheduler (ConfigError naming it when it does not answer within a
-    few seconds: opened before the plans are solved)."""
-    from .executors import DaskExecutor, LocalExecutor, SchedulerError
+    """The executor of the trials (simulate.executor): the DaskExecutor of simulate.scheduler
+    (opened before the plans are solved, so that an unreachable one is an error at once), or a
+    LocalExecutor of simulate.workers."""
+    from .executors import LocalExecutor
 
-    sim = cfg["simulate"]
-    if sim["executor"] != "dask":
-        return LocalExecutor(resolve_workers(sim["workers"]))
-    try:
-        return DaskExecutor(address=sim["scheduler"])
-    except SchedulerError as e:
-        raise config_mod.ConfigError(f"simulate.scheduler: {e}")
+    return dask_executor(cfg, "simulate") or LocalExecutor(resolve_workers(cfg["simulate"]["workers"]))
 
 
 def run_trials(cfg: dict, planned: PlannedPolicy, worlds, which: str, executor, echo=log):

@@ -316,10 +316,12 @@ def run_search(problem: EyeHandProblem, search_cfg: dict, solve: Callable[[np.nd
 def run_surrogate_search(problem: EyeHandProblem, surrogate: EyeHandProblem, search_cfg: dict,
                          solve: Callable[[np.ndarray], SolverResult],
                          surrogate_solve: Callable[[np.ndarray], SolverResult],
-                         workers: int = 0, echo=print, init_U0: np.ndarray | None = None) -> SearchResult:
+                         workers: int = 0, echo=print, init_U0: np.ndarray | None = None,
+                         executor=None) -> SearchResult:
     """The three-stage search on `surrogate` (a cheap stand-in with the same controls and horizon),
     then its `search.surrogate_plans` best converged plans, one per (order, routes), re-solved by
-    `solve` on `problem`, each warm-started from the stand-in plan's controls.
+    `solve` on `problem`, each warm-started from the stand-in plan's controls.  Both run on
+    `executor` when given (as run_search), else on `workers` local processes.
 
     The returned starts and results are the re-solved ones (the best is the cheapest of those on
     `problem`); `surrogate` holds the stand-in's whole search.  The stand-in ranks the discrete
@@ -327,12 +329,12 @@ def run_surrogate_search(problem: EyeHandProblem, surrogate: EyeHandProblem, sea
     to the problem's own optimum.
     """
     t0 = time.perf_counter()
-    stand_in = run_search(surrogate, search_cfg, surrogate_solve, workers, echo, init_U0)
+    stand_in = run_search(surrogate, search_cfg, surrogate_solve, workers, echo, init_U0, executor)
     picks = distinct_best(stand_in, search_cfg["surrogate_plans"]) or [stand_in.best]
     starts = [replace(stand_in.starts[i], stage="surrogate", U0=np.asarray(stand_in.results[i].U))
               for i in picks]
     echo(f"  re-solving the surrogate's {len(starts)} best plans on the problem itself")
-    with StartRunner(solve, workers) as runner:
+    with StartRunner(solve, workers, executor) as runner:
         results = runner.solve_all(starts)
     for i, st, r in zip(picks, starts, results):
         echo(f"    {st.name:<70s} surrogate {stand_in.results[i].cost:.6g} -> {r.cost:.6g}  {r.status:<12s} "

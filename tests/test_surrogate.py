@@ -80,13 +80,18 @@ def test_the_surrogate_with_a_compact_belief_is_a_config_error():
         load_config(None, ["search.surrogate=true"])
 
 
-def test_the_surrogate_search_is_no_worse_than_the_full_beliefs_own_stage_one(cfg):
+@pytest.fixture(scope="module")
+def surrogate_plan(cfg):
+    problem, _ = build(cfg, _quiet, _quiet)
+    on = apply_overrides(copy.deepcopy(cfg), ["search.surrogate=true"])
+    return problem, solve_plan(on, problem, _quiet, _quiet)
+
+
+def test_the_surrogate_search_is_no_worse_than_the_full_beliefs_own_stage_one(cfg, surrogate_plan):
     """The plan re-solved from the surrogate's best is converged, cheaper than (or as cheap as) every
     stage-1 start solved directly in the full belief, and each re-solve started from the surrogate
     plan's controls."""
-    problem, _ = build(cfg, _quiet, _quiet)
-    on = apply_overrides(copy.deepcopy(cfg), ["search.surrogate=true"])
-    plan = solve_plan(on, problem, _quiet, _quiet)
+    problem, plan = surrogate_plan
     search = plan.search
     assert search.surrogate is not None and len(search.surrogate.starts) > len(search.starts) >= 1
     stand_in = {s.name: r for s, r in zip(search.surrogate.starts, search.surrogate.results)}
@@ -99,3 +104,24 @@ def test_the_surrogate_search_is_no_worse_than_the_full_beliefs_own_stage_one(cf
     best_direct = direct[best_index(direct)]
     assert plan.result.cost <= best_direct.cost * (1 + 1e-6), (plan.result.cost, best_direct.cost)
     assert plan.extra["surrogate"]["plans"] == len(search.surrogate.starts)
+
+
+def test_the_surrogate_search_on_a_dask_cluster_equals_the_local_one(cfg, surrogate_plan):
+    """search.executor dask with the surrogate: the stand-in's starts and the full re-solves run as
+    tasks of a 2-worker LocalCluster (pipeline.WorkerSolve, marginal for the stand-in) and give the
+    local search's starts and costs."""
+    from distributed import Client
+
+    from eyehand_casadi.sweep.runner import local_cluster
+
+    problem, local = surrogate_plan
+    with local_cluster(2) as cluster, Client(cluster, set_as_default=False) as client:
+        on = apply_overrides(copy.deepcopy(cfg), ["search.surrogate=true", "search.executor=dask",
+                                                  f"search.scheduler={cluster.scheduler_address}"])
+        remote = solve_plan(on, problem, _quiet, _quiet)
+        built = client.run(lambda dask_worker: list(getattr(dask_worker, "eyehand_built", {})))
+    assert any("marginal" in k for keys in built.values() for k in keys)  # the stand-in's starts ran there
+    for a, b in ((local.search.surrogate, remote.search.surrogate), (local.search, remote.search)):
+        assert [s.name for s in b.starts] == [s.name for s in a.starts]
+        np.testing.assert_allclose([r.cost for r in b.results], [r.cost for r in a.results], rtol=1e-9)
+    assert remote.result.cost == pytest.approx(local.result.cost, rel=1e-9)
