@@ -156,6 +156,11 @@ class DaskExecutor:
         self._own = client is None
         self.client = client if client is not None else connect(address, timeout)
 
+    @property
+    def workers(self) -> int:
+        """The cluster's workers now (at least 1)."""
+        return max(1, len(self.client.scheduler_info()["workers"]))
+
     def map(self, fn: Callable, items: Iterable, on_done: Callable[[int], None] | None = None) -> list:
         from distributed import as_completed
 

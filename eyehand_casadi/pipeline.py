@@ -783,15 +783,13 @@ def run_trials(cfg: dict, planned: PlannedPolicy, worlds, which: str, executor, 
     from .simulation.outcomes import aggregate, evaluate_trials
 
     sim, label = cfg["simulate"], which.replace("_", " ")
-    T, t0 = worlds.trials, time.perf_counter()
+    T, t0, workers = worlds.trials, time.perf_counter(), executor.workers
     progress = ProgressMap(executor, T, label, echo)
     if isinstance(executor, DaskExecutor):
-        workers = max(1, len(executor.client.scheduler_info()["workers"]))
         size = max(1, math.ceil(T / (4 * workers)))  # a few slices per worker, for balance
         slices = [slice(a, min(a + size, T)) for a in range(0, T, size)]
         batch = join_parts(progress.map(WorkerTrials(cfg, which, planned.arrays), slices), sim["policy"])
     else:
-        workers = resolve_workers(sim["workers"])
         kwargs = {"replan_every": sim["replan_every"], "workers": workers, "codegen": codegen_options(cfg)}
         if sim["policy"] == "replan":
             kwargs.update(solver_factory=trial_solver_factory(cfg), chunk=max(1, math.ceil(T / (10 * workers))),
