@@ -361,8 +361,8 @@ def dense_report(out: Path) -> tuple[str, list[dict], list, dict]:
     return dense_markdown(rows), csv_rows, [], {}
 
 
-# the reports whose markdown replaces a README table (the dense table's README block has its own prose)
-README_TABLES = ("scenes", "regimes")
+# the reports whose markdown replaces a README table (between <!-- NAME-table:begin/end -->)
+README_TABLES = ("scenes", "regimes", "dense")
 REPORTS = {"scenes": scenes_report, "regimes": regimes_report, "dense": dense_report}
 
 
