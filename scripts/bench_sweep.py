@@ -2,7 +2,7 @@
 """The sweep's overhead: a 24-cell sweep on the embedded LocalCluster against the same cells on
 the local process pool (executors.LocalExecutor, forked workers), with the same number of workers.
 
-    python scripts/bench_sweep.py [--workers 2] [--set KEY=VALUE ...] [--repeat 1]
+    python scripts/bench_sweep.py [--workers 2] [--set KEY=VALUE ...] [--repeat 1] [--trials T]
 
 The cells: 6 target positions x 4 left-hand starts (the scene's values are states of the problem,
 so every cell uses the one compiled library), at tau 0.075 s, N = 40, with a reduced search
@@ -10,6 +10,11 @@ so every cell uses the one compiled library), at tau 0.075 s, N = 40, with a red
 each.  One cell is solved first so that both runs find the libraries compiled.  Printed: each
 run's wall time, the LocalCluster's start-up, and the ratios dask / local with and without it
 (target: overhead <= 10%).  Both runs publish every cell's directory and the table.
+
+--trials T (default 0: skipped): also the closed loop's trials, T of them, replanned every 8
+steps on the same cheap grid, on the local process pool (simulate.executor local) and as slices
+on the LocalCluster (simulate.executor dask, pipeline.WorkerTrials): both times, their ratio, and
+whether the trials are identical.
 """
 from __future__ import annotations
 
@@ -81,11 +86,44 @@ def timed_dask(cells, workers: int, out: Path) -> tuple[float, float]:
     return t_start, t_run
 
 
+def trials_local_vs_dask(trials: int, workers: int, overrides: list[str]):
+    """The same replanned trials on the local pool and on the LocalCluster: times and equality."""
+    import numpy as np
+    from distributed import Client
+
+    from eyehand_casadi.config import load_config
+    from eyehand_casadi.executors import DaskExecutor
+    from eyehand_casadi.pipeline import plan_policy, run_trials, trials_executor, world_setting
+    from eyehand_casadi.simulation.worlds import sample_worlds
+    from eyehand_casadi.sweep.runner import local_cluster
+
+    quiet = lambda msg: None  # noqa: E731
+    cfg = load_config(None, CHEAP + overrides + ["solver.verbose=0", "simulate.policy=replan", "simulate.replan_every=8",
+                                                 f"simulate.trials={trials}", f"simulate.workers={workers}"])
+    planned = plan_policy(cfg, "belief", None, quiet, quiet)
+    worlds = sample_worlds(planned.problem, trials, cfg["seed"], world_setting(cfg))
+    t0 = time.perf_counter()
+    with trials_executor(cfg) as pool:
+        local = run_trials(cfg, planned, worlds, "belief", pool, quiet)[0]
+    t_local = time.perf_counter() - t0
+    with local_cluster(workers) as cluster, Client(cluster, set_as_default=False) as client:
+        client.wait_for_workers(workers)
+        t0 = time.perf_counter()
+        with DaskExecutor(client=client) as ex:
+            remote = run_trials(cfg, planned, worlds, "belief", ex, quiet)[0]
+        t_dask = time.perf_counter() - t0
+    same = all(np.array_equal(getattr(local, k), getattr(remote, k)) for k in ("true_states", "beliefs", "controls"))
+    print(f"closed loop, {trials} trials replanned every 8 steps (N = {cfg['horizon']['N']}): local pool "
+          f"{t_local:.2f} s, LocalCluster {t_dask:.2f} s (workers build their engines in it); ratio dask / local "
+          f"{t_dask / t_local:.3f} ({100 * (t_dask / t_local - 1):+.1f}%); trials identical: {same}", flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--repeat", type=int, default=1, help="alternate local and dask runs this many times")
+    ap.add_argument("--trials", type=int, default=0, help="also this many closed-loop trials, local and on dask")
     args = ap.parse_args(argv)
     cells = expand(parse_spec(spec(args.overrides), None, tuple(JOBS)))
     print(f"{len(cells)} cells, {args.workers} workers; warm-up cell (compiles the libraries once) ...", flush=True)
@@ -109,6 +147,8 @@ def main(argv=None) -> int:
           f"(+ {t_start:.2f} s start-up); per cell {t_local / len(cells):.3f} s / {t_run / len(cells):.3f} s")
     print(f"ratio dask / local: {t_run / t_local:.3f} (overhead {100 * (t_run / t_local - 1):+.1f}%); "
           f"with the cluster's start-up {(t_run + t_start) / t_local:.3f} ({100 * ((t_run + t_start) / t_local - 1):+.1f}%)")
+    if args.trials:
+        trials_local_vs_dask(args.trials, args.workers, args.overrides)
     return 0
 
 
