@@ -249,5 +249,8 @@ def local_cluster(workers: int | None = None):
     with dask.config.set(LOCAL_CLUSTER_CONFIG):
         # preload: each worker imports what a cell runs (CasADi, numpy, the pipeline) when it starts,
         # not in its first cell
+        # the scheduler's HTTP routes (health, metrics) on a free port: two clusters at once (two
+        # sweeps, a sweep beside a test) would otherwise both ask for 8787 and the second warn
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                            silence_logs=logging.CRITICAL, preload=["eyehand_casadi.sweep.runner", "eyehand_casadi.pipeline"])
+                            scheduler_kwargs={"dashboard_address": ":0"}, silence_logs=logging.CRITICAL,
+                            preload=["eyehand_casadi.sweep.runner", "eyehand_casadi.pipeline"])
