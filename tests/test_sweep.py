@@ -148,6 +148,22 @@ def test_the_dask_executor_keeps_order_and_the_search_gives_the_local_result(cli
     assert [r.cost for r in remote.results] == [r.cost for r in local.results]
 
 
+def test_a_config_entry_s_own_set_applies_to_its_cells_only_before_the_spec_s_set():
+    raw = {"configs": [{"name": "wide", "set": ["scene.gates.left=[[0.39, 0.7], [0.49, 0.7]]", "horizon.N=50"]},
+                       {"name": "plain"}],
+           "set": ["horizon.N=60"], "axes": {"seed": [1, 2]}}
+    cells = cells_of(raw)
+    assert [c.label for c in cells] == ["wide,seed=1", "wide,seed=2", "plain,seed=1", "plain,seed=2"]
+    assert [c.values["config"] for c in cells] == ["wide", "wide", "plain", "plain"]
+    from eyehand_casadi.config import load_config
+
+    default_left = load_config(None)["scene"]["gates"]["left"]
+    assert default_left != [[0.39, 0.7], [0.49, 0.7]]
+    assert [c.config["scene"]["gates"]["left"] for c in cells[1:3]] == [[[0.39, 0.7], [0.49, 0.7]], default_left]
+    assert {c.config["horizon"]["N"] for c in cells} == {60}  # the spec's set comes after the entry's
+    assert len({c.key for c in cells}) == 4
+
+
 def run_cli(argv, capsys) -> tuple[int, str]:
     code = sweep_main(argv)
     return code, capsys.readouterr().err
@@ -162,6 +178,8 @@ def run_cli(argv, capsys) -> tuple[int, str]:
     ({"shape": "grid"}, "error: shape: unknown key of a sweep spec"),
     ({"job": "compare", "options": {"solver": ["ipopt"]}}, "error: options.solver: unknown option of the job compare"),
     ({"combine": "zip", "axes": {"horizon.N": [40, 50], "seed": [1]}}, "error: combine: zip needs axes of one length"),
+    ({"configs": [{"name": "a", "set": ["model.sigma_q=1"]}]}, "error: configs: a: model.sigma_q: unknown key"),
+    ({"configs": [{"name": "a", "set": 3}]}, "error: configs[0].set: expected a list of KEY=VALUE texts"),
 ])
 def test_bad_specs_are_one_line_errors_with_exit_2(raw, message, tmp_path, capsys):
     spec = tmp_path / "spec.yaml"

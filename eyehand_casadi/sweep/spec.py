@@ -4,7 +4,7 @@
     options: {}                # the job's options (compare: solvers, cold)
     base: ../configs/default.yaml   # the config of every cell (relative to the spec; null: the packaged defaults)
     configs:                   # or: one cell base per config file (scenes, regimes); globs allowed;
-      - ../configs/scenes/[0-9][0-9]_*.yaml   # an entry may be {name: scene_03, path: FILE}
+      - ../configs/scenes/[0-9][0-9]_*.yaml   # an entry may be {name: scene_03, path: FILE, set: [...]}
     random_scenes: {seed: 0, count: 10}   # and/or: the base config with random scenes (eyehand_casadi.scenes)
     set: [horizon.tau=0.075]   # --set overrides of every cell (a list of texts or a mapping)
     axes:                      # --set-style axes: a dotted key and its values
@@ -12,11 +12,12 @@
       horizon.N: [40, 75]
     combine: grid              # grid (every combination) or zip (the i-th value of every axis)
     seeds: [0, 1]              # an axis over the config's `seed`
-    report: scenes             # the report of `eyehand-sweep report` (scenes | regimes), optional
+    report: scenes             # the report of `eyehand-sweep report` (scenes | regimes | dense | correlated), optional
 
 The cells are configs x (axes, grid or zipped) x seeds.  A cell's config is the config file with
 `solver.verbose=0`, `output.figures=false`, `search.workers=1`, `simulate.workers=1` (one core: the
-sweep's parallelism is its cells), then `set`, then its axis values and seed; it is validated
+sweep's parallelism is its cells), then its config entry's `set` (cases that differ in several
+keys at once: sweeps/correlated.yaml), then `set`, then its axis values and seed; it is validated
 here, before anything runs.  A cell is identified by the hash of its job, options and resolved
 config (without `output`): `--resume` skips the cells whose hash has a complete run.
 """
@@ -91,17 +92,20 @@ def _pairs(value, key: str) -> list[tuple[str, object]]:
     raise ConfigError(f"{key}: expected a list of KEY=VALUE texts or a mapping of dotted keys to values")
 
 
-def _config_entries(value, here: Path) -> list[tuple[str, str | None]]:
+def _config_entries(value, here: Path) -> list[tuple[str, str | None, list]]:
+    """(name, path, overrides) per cell base: a file, a glob, or {name, path, set} (`set`: overrides
+    of that base only, applied before the spec's `set`; path omitted: the packaged defaults)."""
     if not isinstance(value, list) or not value:
         raise ConfigError("configs: expected a non-empty list of config files (globs allowed)")
     out = []
     for i, entry in enumerate(value):
-        if isinstance(entry, dict) and set(entry) <= {"name", "path"} and isinstance(entry.get("name"), str):
+        if isinstance(entry, dict) and set(entry) <= {"name", "path", "set"} and isinstance(entry.get("name"), str):
             path = entry.get("path")
-            out.append((entry["name"], None if path is None else str(here / str(path)), []))
+            out.append((entry["name"], None if path is None else str(here / str(path)),
+                        _pairs(entry.get("set"), f"configs[{i}].set")))
             continue
         if not isinstance(entry, str):
-            raise ConfigError(f"configs[{i}]: expected a file name, a glob or {{name: NAME, path: FILE}}")
+            raise ConfigError(f"configs[{i}]: expected a file name, a glob or {{name: NAME, path: FILE, set: [KEY=VALUE, ...]}}")
         matches = sorted(glob.glob(str(here / entry)))
         if not matches:
             raise ConfigError(f"configs[{i}]: no config file matches {entry!r} (relative to {here})")
@@ -231,12 +235,12 @@ def expand(spec: SweepSpec) -> list[Cell]:
     if n > MAX_CELLS:
         raise ConfigError(f"axes: expected at most {MAX_CELLS} cells, got {n}")
     cells = []
-    for name, path, scene in spec.configs:
+    for name, path, own in spec.configs:
         try:
             base = config_mod.load_config(path, CELL_DEFAULTS)
         except ConfigError as e:
             raise ConfigError(f"configs: {name}: {e}")
-        base = _apply(base, scene, f"configs: {name}: ")
+        base = _apply(base, own, f"configs: {name}: ")
         base = _apply(base, spec.overrides, "set: ")
         for values in combos:
             with_axes = _apply(base, values.items(), "axes.")
