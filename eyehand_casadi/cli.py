@@ -235,25 +235,31 @@ def sweep_main(argv=None) -> int:
                     help="worker processes of the embedded LocalCluster (default: one per core)")
     ap.add_argument("--out", default=None, help="output directory (default: runs/<spec name>)")
     ap.add_argument("--resume", action="store_true", help="continue a sweep in --out: skip the cells already complete")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override of every cell, after the spec's set (repeatable)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--debug", action="store_true", help="on an internal error, print the traceback")
     args = ap.parse_args(argv)
 
     def body():
+        import dataclasses
         from pathlib import Path
 
+        from .config import parse_override
         from .sweep import JOBS, expand, read_spec
         from .sweep.runner import check_out, sweep_client, run_sweep
 
         if args.workers is not None and (args.workers < 1 or args.scheduler):
             raise ConfigError("--workers: expected an integer >= 1, and no --scheduler (the cluster has its workers)")
         spec = read_spec(args.spec, tuple(JOBS))
+        spec = dataclasses.replace(spec, overrides=spec.overrides + [parse_override(t) for t in args.set])
         cells = expand(spec)
         out = Path(args.out) if args.out else Path("runs") / Path(args.spec).stem
         check_out(out, args.resume)
         with sweep_client(args.scheduler, args.workers) as client:
             res = run_sweep(cells, out, client=client, resume=args.resume, progress=not args.quiet,
-                            spec={"spec": str(Path(args.spec).resolve()), "report": spec.report, "job": spec.job})
+                            spec={"spec": str(Path(args.spec).resolve()), "report": spec.report, "job": spec.job,
+                                  "set": args.set})
         bad = [r for r in res.rows if not r.get("ok")]
         print(f"{len(cells)} cells: {len(res.computed)} computed, {len(res.skipped)} complete already, "
               f"{len(res.failed)} failed; wrote {out}/table.csv, table.parquet, cells/ ({res.wall_time_s:.1f} s)")

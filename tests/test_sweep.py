@@ -189,6 +189,18 @@ def test_bad_specs_are_one_line_errors_with_exit_2(raw, message, tmp_path, capsy
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("sets, message", [
+    (["horizon.N=-3"], "error: set: horizon.N: expected an integer"),  # after the spec's horizon.N=40
+    (["horizon.N"], "error: --set 'horizon.N': expected dotted.key=value"),
+])
+def test_the_command_line_s_set_comes_after_the_spec_s_and_is_checked_first(sets, message, tmp_path, capsys):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(yaml.safe_dump({"set": CHEAP}))
+    code, err = run_cli([str(spec), "--out", str(tmp_path / "out")] + [a for t in sets for a in ("--set", t)], capsys)
+    assert code == 2 and err.startswith(message) and err.count("\n") == 1, err
+    assert not (tmp_path / "out").exists()
+
+
 def test_an_unreachable_scheduler_is_a_one_line_error_within_seconds(tmp_path, capsys):
     spec = tmp_path / "spec.yaml"
     spec.write_text(yaml.safe_dump({"set": CHEAP}))
