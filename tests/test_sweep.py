@@ -251,3 +251,60 @@ def test_the_simulate_job_gives_the_rows_of_its_cells_run_alone(client, cheap, t
     assert [stable(r) for r in res.rows] == [stable(run_cell(c).row) for c in cells]
     assert all(0 <= r["failure_belief"] <= 1 and r["status"] == "converged" for r in res.rows)
     assert (tmp_path / "sweep" / res.rows[0]["run"] / "simulation.json").is_file()
+
+
+def test_the_correlated_report_s_rows_are_what_its_cells_files_say(client, cheap, tmp_path):
+    """Two cases (config entries with their own set) at the cheap settings, a 3-start search: each
+    row's cost, order, leads, fixation places and stds as the cell's summary.json, solution.npz and
+    config say; the markdown, a figure per case, and with docs the README's block and docs/figures/."""
+    import json
+
+    from eyehand_casadi.config import load_config
+    from eyehand_casadi.model import layout
+    from eyehand_casadi.sweep.report import write_report
+
+    wide = ["scene.gates.left=[[0.39, 0.7], [0.49, 0.7]]", "scene.gates.right=[[0.60, 0.4], [0.70, 0.4]]"]
+    search = ["search.enabled=true", "search.lead_times_s=[1.0]", "search.target_delays_s=[0.0]",
+              "search.routes=[[through, through]]", "search.refine_plans=0"]  # 3 starts: the gates fixated
+    raw = {"job": "solve", "set": cheap + search, "report": "correlated",
+           "configs": [{"name": "narrow"}, {"name": "wide", "set": wide}]}
+    out = tmp_path / "sweep"
+    run_sweep(cells_of(raw), out, client=client, progress=False, spec={"report": "correlated"})
+    readme = tmp_path / "README.md"
+    readme.write_text("x\n<!-- correlated-table:begin -->\nold\n<!-- correlated-table:end -->\ny\n")
+    write_report(out, docs=True, readme=readme)
+    rows = json.loads((out / "correlated.json").read_text())
+    assert [r["case"] for r in rows] == ["narrow", "wide"]
+    table = read_table(out)
+    var = list(layout.VARIANCE_NAMES)
+    gate_fixations = 0
+    for r, run in zip(rows, table["run"]):
+        summary = json.loads((out / run / "summary.json").read_text())
+        cfg = load_config(out / run / "config.yaml")
+        arrays = np.load(out / run / "solution.npz")
+        assert r["cost"] == summary["cost"] and r["saccades"] == summary["saccades"]
+        assert r["order"] == " > ".join(summary["fixation_order"])
+        for gate, obstacles in (("left", ("obstacle1", "obstacle2")), ("right", ("obstacle3", "obstacle4"))):
+            assert r[f"{gate}_lead_s"] == summary["gaze_lead_s"][gate]["lead_s"]
+            on_gate = [f for f in summary["fixations"] if f["label"] == f"{gate}_gate"]
+            if not on_gate:
+                assert f"{gate}_from_midpoint" not in r
+                continue
+            gate_fixations += 1
+            f = max(on_gate, key=lambda f: f["duration_s"])
+            ends = np.array(cfg["scene"]["gates"][gate])
+            place = np.array([f["x"], f["y"]])
+            assert r[f"{gate}_from_midpoint"] == pytest.approx(np.linalg.norm(place - ends.mean(axis=0)), abs=1e-12)
+            assert r[f"{gate}_from_nearer_obstacle"] == pytest.approx(np.linalg.norm(place - ends, axis=1).min(), abs=1e-12)
+            after = arrays["variance"][f["end_index"]]
+            assert r[f"{gate}_obstacle_std_after"] == [
+                pytest.approx(np.sqrt(max(after[var.index(f"var_{o}_x")], after[var.index(f"var_{o}_y")])), rel=1e-12)
+                for o in obstacles]
+            assert r[f"{gate}_target_std_after"] == pytest.approx(
+                np.sqrt(max(after[var.index("var_target_x")], after[var.index("var_target_y")])), rel=1e-12)
+    assert gate_fixations >= 2  # the places and stds were compared, not skipped
+    md = (out / "correlated.md").read_text()
+    assert [line.split(" | ")[0] for line in md.splitlines()[2:]] == ["| narrow", "| wide"]
+    assert readme.read_text() == f"x\n<!-- correlated-table:begin -->\n{md}<!-- correlated-table:end -->\ny\n"
+    for d in (out, tmp_path / "docs" / "figures"):
+        assert all((d / f"correlated_{c}.png").stat().st_size > 0 for c in ("narrow", "wide"))

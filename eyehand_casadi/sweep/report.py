@@ -3,12 +3,15 @@ their galleries, from the sweep's table and its cells' run directories.
 
 The spec's `report` key chooses the report: `scenes` (sweeps/scenes.yaml: the experiment's 12 gate
 arrangements; the expected fixation order from the geometry alone, paper section 5), `regimes`
-(sweeps/regimes.yaml: section 4's regimes, each set beside its reference by a fixed rule, RULES)
-or `dense` (sweeps/dense.yaml: the search against a dense random one, sweep/dense.py; markdown
-and CSV only, the README's dense block is edited by hand).
-Each writes `<name>.png` (a gallery of the xy plane, like figure 1(b)), `<name>.md` and
-`<name>.csv` into the sweep's directory; with docs=True also into docs/figures/ beside the README
-and the markdown table into the README between `<!-- <name>-table:begin -->` and `:end -->`.
+(sweeps/regimes.yaml: section 4's regimes, each set beside its reference by a fixed rule, RULES),
+`dense` (sweeps/dense.yaml: the search against a dense random one, sweep/dense.py; markdown
+and CSV only) or `correlated` (sweeps/correlated.yaml: rigid gates and an uncertain registration;
+the fixations' places and what they told about the elements not fixated; a plane figure per case,
+`correlated_<case>.png`, and correlated.json).
+Each writes `<name>.png` (a gallery of the xy plane, like figure 1(b); not `dense`, `correlated`),
+`<name>.md` and `<name>.csv` into the sweep's directory; with docs=True also into docs/figures/
+beside the README and the markdown table into the README between `<!-- <name>-table:begin -->`
+and `:end -->`.
 """
 from __future__ import annotations
 
@@ -18,6 +21,7 @@ import json
 import math
 import re
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -96,9 +100,24 @@ def path_length(arrays: dict) -> float:
 
 
 # ------------------------------------------------------------------ tables and files
+class Report(NamedTuple):
+    """What a report writes: `<name>.md` and `<name>.csv` (rows); a gallery `<name>.png` of the
+    entries (title, arrays, summary) when there are any; `<name>.json` of json_rows when given;
+    one xy-plane figure `<stem>.png` per figures entry stem -> (arrays, metrics)."""
+
+    markdown: str
+    rows: list
+    gallery: list | tuple = ()
+    gallery_options: dict | None = None
+    figures: dict | None = None
+    json_rows: list | None = None
+
+
 def fmt(v, digits=3) -> str:
     if v is None:
         return "-"
+    if isinstance(v, list):
+        return "/".join(fmt(x, digits) for x in v)
     if isinstance(v, bool):
         return "yes" if v else "**no**"
     if isinstance(v, float):
@@ -123,7 +142,8 @@ def write_text(path: Path, text: str) -> Path:
 
 def csv_text(rows: list[dict]) -> str:
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0].keys()), lineterminator="\n")
+    # every row's keys (a correlated case without a gate fixation has no distances for that gate)
+    w = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for r in rows for k in r)), lineterminator="\n")
     w.writeheader()
     for r in rows:
         w.writerow({k: ("" if v is None else v) for k, v in r.items()})
@@ -361,9 +381,66 @@ def dense_report(out: Path) -> tuple[str, list[dict], list, dict]:
     return dense_markdown(rows), csv_rows, [], {}
 
 
+# ------------------------------------------------------------------ correlated uncertainty
+GATE_OBSTACLES = {"left": (0, 1), "right": (2, 3)}  # indices into layout.OBSTACLES and ELEMENT_OF_OBSTACLE
+CORRELATED_COLUMNS = [
+    ("case", "case", 0), ("order", "fixation order", 0),
+    ("right_from_midpoint", "1st gate: fix. from midpoint", 3),
+    ("right_from_nearer_obstacle", "from nearer obstacle", 3),
+    ("right_obstacle_std_after", "obstacles' std after", 4),
+    ("right_target_std_after", "target's std after", 4),
+    ("left_from_midpoint", "2nd gate: fix. from midpoint", 3),
+    ("left_obstacle_std_after", "obstacles' std after", 4),
+    ("right_lead_s", "lead 1st (s)", 2), ("left_lead_s", "lead 2nd (s)", 2),
+    ("saccades", "saccades", 0), ("cost", "cost", 4),
+]
+
+
+def std_at(arrays: dict, k: int, element: int) -> float:
+    """The larger standard deviation of an element's two coordinates at step k."""
+    v = arrays["variance"][k, 2 * element:2 * element + 2]
+    return float(np.sqrt(np.max(v)))
+
+
+def correlated_row(name: str, summary: dict, arrays: dict) -> dict:
+    """A case's row: per gate, its longest fixation's distance from the gate's midpoint and from
+    its nearer obstacle, the stds of both obstacles and of the target when the gaze leaves it (what
+    one fixation told about the elements it did not fixate), and the gaze lead."""
+    mean = arrays["mean"]
+    row = {"case": name, "order": " > ".join(summary["fixation_order"] or []), "cost": summary["cost"],
+           "saccades": summary["saccades"], "status": summary["status"]}
+    fix = summary["fixations"]
+    for gate, (a, b) in GATE_OBSTACLES.items():
+        ia, ib = layout.OBSTACLES[a], layout.OBSTACLES[b]
+        pa, pb = mean[0, ia:ia + 2], mean[0, ib:ib + 2]
+        on_gate = [f for f in fix if f["label"] == f"{gate}_gate"]
+        if on_gate:
+            f = max(on_gate, key=lambda f: f["duration_s"])
+            p = np.array([f["x"], f["y"]])
+            row[f"{gate}_from_midpoint"] = float(np.linalg.norm(p - 0.5 * (pa + pb)))
+            row[f"{gate}_from_nearer_obstacle"] = float(min(np.linalg.norm(p - pa), np.linalg.norm(p - pb)))
+            k = int(f["end_index"])
+            ea, eb = layout.ELEMENT_OF_OBSTACLE[a], layout.ELEMENT_OF_OBSTACLE[b]
+            row[f"{gate}_obstacle_std_after"] = [std_at(arrays, k, ea), std_at(arrays, k, eb)]
+            row[f"{gate}_target_std_after"] = std_at(arrays, k, layout.ELEMENT_OF_TARGET)
+        row[f"{gate}_lead_s"] = (summary["gaze_lead_s"] or {}).get(gate, {}).get("lead_s")
+    row["target_std_start"] = std_at(arrays, 0, layout.ELEMENT_OF_TARGET)
+    return row
+
+
+def correlated_report(out: Path) -> Report:
+    """The correlated cases (sweeps/correlated.yaml): the table (markdown, CSV and JSON, one row per
+    cell, named by its config entry) and the xy plane of each case, `correlated_<case>.png`."""
+    runs = sweep_runs(out)
+    rows = [correlated_row(name, summary, arrays) for name, _, summary, arrays in runs]
+    figures = {f"correlated_{name}": (arrays, summary) for name, _, summary, arrays in runs}
+    return Report(markdown_table(rows, CORRELATED_COLUMNS), rows, figures=figures, json_rows=rows)
+
+
 # the reports whose markdown replaces a README table (between <!-- NAME-table:begin/end -->)
-README_TABLES = ("scenes", "regimes", "dense")
-REPORTS = {"scenes": scenes_report, "regimes": regimes_report, "dense": dense_report}
+README_TABLES = ("scenes", "regimes", "dense", "correlated")
+REPORTS = {"scenes": scenes_report, "regimes": regimes_report, "dense": dense_report,
+           "correlated": correlated_report}
 
 
 def write_report(out: str | Path, docs: bool = False, readme: str | Path = "README.md") -> list[str]:
@@ -376,16 +453,26 @@ def write_report(out: str | Path, docs: bool = False, readme: str | Path = "READ
     name = meta.get("report")
     if name not in REPORTS:
         raise ConfigError(f"report: the sweep's spec names no report (expected report: {' | '.join(REPORTS)})")
-    md, csv_rows, entries, gallery = REPORTS[name](out)
+    report = Report(*REPORTS[name](out))
+    if report.figures:
+        from ..analysis.plots import plot_plane
+    md, entries = report.markdown, report.gallery
     readme = Path(readme)
     targets = [out] + ([readme.parent / "docs" / "figures"] if docs else [])
     lines = [md.rstrip().splitlines()[-1]]
     for d in targets:
         if entries:
-            draw_gallery(entries, d / f"{name}.png", **gallery)
+            draw_gallery(entries, d / f"{name}.png", **(report.gallery_options or {}))
+        for stem, (arrays, metrics) in (report.figures or {}).items():
+            plot_plane(arrays, metrics, d / f"{stem}.png", formats=("png",))
         write_text(d / f"{name}.md", md)
-        write_text(d / f"{name}.csv", csv_text(csv_rows))
-        lines.append(f"wrote {', '.join(str(d / f'{name}.{x}') for x in (('png',) if entries else ()) + ('md', 'csv'))}")
+        write_text(d / f"{name}.csv", csv_text(report.rows))
+        kinds = (("png",) if entries else ()) + ("md", "csv")
+        if report.json_rows is not None:
+            write_text(d / f"{name}.json", json.dumps(report.json_rows, indent=1))
+            kinds += ("json",)
+        lines.append(f"wrote {', '.join(str(d / f'{name}.{x}') for x in kinds)}"
+                     + (f" and {len(report.figures)} plane figures" if report.figures else ""))
     if docs and name in README_TABLES:
         update_readme(readme, f"{name}-table", md)
         lines.append(f"updated the {name} table in {readme}")
