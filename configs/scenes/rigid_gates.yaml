@@ -9,7 +9,7 @@
 # correlations dropped, ~100x cheaper per solve) whose best plans are re-solved in the full belief, keep a
 # solve at a few tens of seconds on a warm cache (README, correlated uncertainty).
 # Solve: eyehand-solve --config configs/scenes/rigid_gates.yaml
-# Compare with independent obstacles (same variances): python scripts/solve_correlated.py
+# Compare with independent obstacles (same variances): eyehand-sweep sweeps/correlated.yaml (then report)
 belief: full
 horizon:
   tau: 0.04
