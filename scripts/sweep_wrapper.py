@@ -22,4 +22,5 @@ def run(kind: str, argv) -> int:
     code = sweep_main([str(ROOT / "sweeps" / f"{kind}.yaml"), "--out", args.out, "--resume"] + extra)
     if code not in (0, 1):
         return code
-    return sweep_main(["report", args.out] + (["--docs", "--readme", str(ROOT / "README.md")] if args.docs else []))
+    report = sweep_main(["report", args.out] + (["--docs", "--readme", str(ROOT / "README.md")] if args.docs else []))
+    return report or code  # the report's error, else the sweep's 1 when a cell did not converge
