@@ -1,78 +1,61 @@
 #!/usr/bin/env python3
-"""Does the plan converge as the time step tau -> 0?
+"""Does the plan converge as the time step tau -> 0?  A thin wrapper over eyehand-sweep (sweeps/tau.yaml).
 
-    python scripts/tau_convergence.py [--config FILE] [--taus 0.04 0.02 0.01 0.005] [--set KEY=VALUE ...] [--json FILE]
+    python scripts/tau_convergence.py [--config FILE] [--taus 0.04 0.02 0.01 0.005] [--set KEY=VALUE ...]
+                                      [--out runs/tau] [--docs] [--json FILE] [--workers K | --scheduler ADDRESS]
 
-Solves the config's scene with its search at each tau (N = horizon / tau, the same 3 s) and
-prints, per tau: the best plan's cost, the fixation order, the gaze leads, and its saccades'
-durations and peak speeds; then the convergence criteria: successive cost differences shrink by
-at least 1.8x per halving, the same fixation order at every tau, and the leads at the two finest
-taus within 0.03 s.  Exit 0 when all three hold.
+Writes a spec like sweeps/tau.yaml (job solve on the config, horizon.tau and horizon.N zipped,
+N = round(horizon / tau) for the config's horizon N * tau, 3 s by default), runs it with
+`eyehand-sweep SPEC --out DIR --resume` and writes its report (`eyehand-sweep report DIR [--docs]`:
+tau.md, tau.csv; per tau the cost, fixation order, gaze leads and saccades, then the criteria of
+eyehand_casadi/sweep/report.py tau_criteria: successive cost differences shrink >= 1.8x per
+halving, the same fixation order at every tau, the leads at the two finest taus within 0.03 s).
+--json: the rows and the criteria.  Exit 0 when all three hold, 1 when not, 2 on bad input.
 """
 import argparse
-import json
 import sys
 from pathlib import Path
 
-from eyehand_casadi.analysis.metrics import analyse
 from eyehand_casadi.config import ConfigError, load_config
-from eyehand_casadi.pipeline import build, solution_arrays, solve_plan
+from eyehand_casadi.io import write_json_atomic
+from eyehand_casadi.sweep.report import tau_criteria, tau_rows
 
-RATIO, LEAD_TOL = 1.8, 0.03
-
-
-def solve_at(path: str, overrides: list[str], tau: float) -> dict:
-    base = load_config(path, overrides)
-    horizon = base["horizon"]["N"] * base["horizon"]["tau"]
-    cfg = load_config(path, overrides + [f"horizon.tau={tau}", f"horizon.N={int(round(horizon / tau))}",
-                                         "solver.verbose=0"])
-    problem, _ = build(cfg, echo=lambda m: None)
-    plan = solve_plan(cfg, problem, echo=lambda m: None)
-    m = analyse(solution_arrays(problem, plan.result))
-    return {"tau": tau, "N": cfg["horizon"]["N"], "cost": plan.result.cost, "status": plan.result.status,
-            "order": m["fixation_order"], "lead_s": {g: v["lead_s"] for g, v in m["gaze_lead_s"].items()},
-            "saccades": [{"start_s": s["start_s"], "duration_s": s["end_s"] - s["start_s"],
-                          "peak_speed": s["peak_speed"], "amplitude": s["amplitude"]} for s in m["saccade_list"]],
-            "best_start": plan.extra.get("best_start", {}).get("name"), "search_time_s": plan.extra.get("search_time_s")}
-
-
-def criteria(rows: list[dict]) -> dict:
-    diffs = [abs(a["cost"] - b["cost"]) for a, b in zip(rows, rows[1:])]
-    ratios = [d0 / d1 if d1 > 0 else float("inf") for d0, d1 in zip(diffs, diffs[1:])]
-    same_order = all(r["order"] == rows[0]["order"] for r in rows)
-    a, b = rows[-2]["lead_s"], rows[-1]["lead_s"]
-    lead_gap = max(abs(a[g] - b[g]) if a[g] is not None and b[g] is not None else float("inf") for g in a)
-    return {"cost_differences": diffs, "ratios": ratios, "ratios_ok": all(r >= RATIO for r in ratios),
-            "same_order": same_order, "finest_lead_gap_s": lead_gap, "leads_ok": lead_gap <= LEAD_TOL}
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sweep_wrapper import ROOT, run_spec  # noqa: E402
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--config", default="configs/default.yaml")
+    ap.add_argument("--config", default=str(ROOT / "configs" / "default.yaml"))
     ap.add_argument("--taus", type=float, nargs="+", default=[0.04, 0.02, 0.01, 0.005])
     ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--out", default="runs/tau")
+    ap.add_argument("--docs", action="store_true", help="also docs/figures/ and the README's tau table")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--workers", default=None)
+    ap.add_argument("--scheduler", default=None)
     args = ap.parse_args(argv)
-    rows = []
     try:
-        for tau in sorted(args.taus, reverse=True):
-            r = solve_at(args.config, args.overrides, tau)
-            rows.append(r)
-            sacc = ", ".join(f"{s['duration_s'] * 1000:.0f} ms / {s['peak_speed']:.1f}" for s in r["saccades"])
-            print(f"tau {tau:<6g} N {r['N']:4d}  cost {r['cost']:.6f} {r['status']:10s} order {'>'.join(r['order'])}  "
-                  f"leads L {r['lead_s']['left']} R {r['lead_s']['right']}  saccades (duration / peak sw/s) {sacc}  "
-                  f"[{r['best_start']}]", flush=True)
+        base = load_config(args.config, args.overrides)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    c = criteria(rows)
-    print("cost differences per halving: " + ", ".join(f"{d:.2e}" for d in c["cost_differences"])
-          + "; ratios " + ", ".join(f"{r:.2f}" for r in c["ratios"]) + f" (>= {RATIO}: {c['ratios_ok']})")
-    print(f"same fixation order at every tau: {c['same_order']}; leads at the two finest taus differ by "
-          f"{c['finest_lead_gap_s']:.3f} s (<= {LEAD_TOL}: {c['leads_ok']})")
+    if any(not tau > 0 for tau in args.taus):
+        print("error: --taus: expected time steps > 0", file=sys.stderr)
+        return 2
+    horizon = base["horizon"]["N"] * base["horizon"]["tau"]
+    taus = sorted(set(args.taus), reverse=True)
+    spec = {"job": "solve", "base": str(Path(args.config).resolve()), "set": args.overrides, "combine": "zip",
+            "axes": {"horizon.tau": taus, "horizon.N": [int(round(horizon / tau)) for tau in taus]}, "report": "tau"}
+    code = run_spec(spec, "tau", args.out, args.docs, args.workers, args.scheduler)
+    if code not in (0, 1):  # the sweep's or the report's error (it printed it); 1: a cell did not converge
+        return code
+    rows = tau_rows(Path(args.out))
+    crit = tau_criteria(rows)
+    print((Path(args.out) / "tau.md").read_text(), end="")
     if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows, "criteria": c}, indent=2))
-    return 0 if c["ratios_ok"] and c["same_order"] and c["leads_ok"] else 1
+        write_json_atomic(Path(args.json), {"rows": rows, "criteria": crit})
+    return 0 if crit["ok"] else 1
 
 
 if __name__ == "__main__":

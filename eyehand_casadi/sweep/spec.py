@@ -12,7 +12,7 @@
       horizon.N: [40, 75]
     combine: grid              # grid (every combination) or zip (the i-th value of every axis)
     seeds: [0, 1]              # an axis over the config's `seed`
-    report: scenes             # the report of `eyehand-sweep report` (scenes | regimes | dense | correlated), optional
+    report: scenes             # the report of `eyehand-sweep report` (scenes | regimes | dense | correlated | tau), optional
 
 The cells are configs x (axes, grid or zipped) x seeds.  A cell's config is the config file with
 `solver.verbose=0`, `output.figures=false`, `search.workers=1`, `simulate.workers=1` (one core: the
