@@ -14,14 +14,10 @@ scene passes.
 import argparse
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 
-import yaml
-
-from eyehand_casadi.cli import sweep_main
-
-ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sweep_wrapper import ROOT, run_spec  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -45,16 +41,10 @@ def main(argv=None) -> int:
         spec["configs"] = configs
     if args.random:
         spec["random_scenes"] = {"seed": args.seed, "count": args.random}
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "dense.yaml"
-        path.write_text(yaml.safe_dump(spec))
-        code = sweep_main([str(path), "--out", args.out, "--resume"])
-    if code not in (0, 1):
-        return code
-    report = sweep_main(["report", args.out])
-    if report == 0 and args.markdown:
+    code = run_spec(spec, "dense", args.out)
+    if code in (0, 1) and args.markdown:
         shutil.copyfile(Path(args.out) / "dense.md", args.markdown)
-    return code if report == 0 else report
+    return code
 
 
 if __name__ == "__main__":
