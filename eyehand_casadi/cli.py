@@ -16,7 +16,7 @@ import tempfile
 import traceback
 
 from .config import ConfigError
-from .io import OutputError, one_line
+from .io import OutputError, error_summary, one_line
 from .solvers.common import NLP_SOLVERS, SOLVERS
 
 EXIT_OK = 0
@@ -84,7 +84,7 @@ def _internal_error(e: BaseException, debug: bool) -> int:
     """One line on stderr; the traceback in the failed run's directory (api.solve puts it there and
     sets e.run_dir), else in a temporary file, or on stderr with --debug."""
     text = "".join(traceback.format_exception(type(e), e, e.__traceback__))
-    summary = one_line(f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}")[:300]
+    summary = error_summary(e)
     if debug:
         print(text, file=sys.stderr, end="")
         where = "traceback above"

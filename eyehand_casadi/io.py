@@ -25,6 +25,13 @@ def one_line(text: str) -> str:
     return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in str(text))
 
 
+def error_summary(e: BaseException, with_type: bool = True, limit: int = 300) -> str:
+    """One line of an exception for a message or a table row: `Type: ` (with_type) and the first
+    line of its text, control characters escaped, at most `limit` characters."""
+    text = str(e).strip().splitlines()[0] if str(e).strip() else ""
+    return one_line(f"{type(e).__name__}: {text}" if with_type else text)[:limit]
+
+
 def _umask() -> int:
     umask = os.umask(0)
     os.umask(umask)

@@ -27,7 +27,7 @@ from typing import Callable
 
 from ..config import ConfigError
 from ..executors import resolve_workers
-from ..io import OutputError, RunDirectory, one_line, write_json_atomic, write_yaml_atomic
+from ..io import OutputError, RunDirectory, error_summary, write_json_atomic, write_yaml_atomic
 from .jobs import JOBS
 from .spec import Cell
 from .table import write_table
@@ -61,8 +61,7 @@ def base_row(cell: Cell) -> dict:
 
 
 def _error_text(e: BaseException) -> str:
-    text = str(e).strip().splitlines()[0] if str(e).strip() else ""
-    return one_line(f"{type(e).__name__}: {text}" if not isinstance(e, ConfigError) else text)[:300]
+    return error_summary(e, with_type=not isinstance(e, ConfigError))  # a config error is the user's message
 
 
 def run_cell(cell: Cell) -> CellOutcome:
