@@ -580,22 +580,28 @@ def apply_overrides(cfg: dict, overrides: list[str] | tuple[str, ...] | dict = (
     return cfg
 
 
+def differing_keys(a: dict, b, counts=lambda value: True, prefix: str = "") -> list[str]:
+    """Dotted keys of config tree `a` whose values differ from those of `b` (a mapping of `a` is
+    compared key by key, also where `b` has none there); `counts(value)` picks which of a's values
+    are reported."""
+    out = []
+    for k, v in a.items():
+        d = b.get(k) if isinstance(b, dict) else None
+        if isinstance(v, dict):
+            out += differing_keys(v, d, counts, f"{prefix}{k}.")
+        elif v != d and counts(v):
+            out.append(f"{prefix}{k}")
+    return out
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, list)) and not isinstance(value, bool)
+
+
 def changed_keys(cfg: dict, numbers_only: bool = True) -> list[str]:
     """Dotted keys whose value differs from the packaged defaults (numbers only by default): the
     suspects when a config passes validation and the model still is not finite."""
-    default = load_config(None)
-    out = []
-
-    def walk(a, b, prefix):
-        for k, v in a.items():
-            d = b.get(k) if isinstance(b, dict) else None
-            if isinstance(v, dict):
-                walk(v, d, f"{prefix}{k}.")
-            elif v != d and (not numbers_only or isinstance(v, (int, float, list)) and not isinstance(v, bool)):
-                out.append(f"{prefix}{k}")
-
-    walk(cfg, default, "")
-    return out
+    return differing_keys(cfg, load_config(None), _is_number if numbers_only else (lambda value: True))
 
 
 def load_init_controls(cfg: dict) -> np.ndarray:

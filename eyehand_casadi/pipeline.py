@@ -605,13 +605,6 @@ class PlannedPolicy(NamedTuple):
     summary: dict
 
 
-def _differences(a, b, prefix: str = "") -> list[str]:
-    """Dotted keys whose values differ between two config trees."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        return [d for k in sorted(set(a) | set(b)) for d in _differences(a.get(k), b.get(k), f"{prefix}{k}.")]
-    return [] if a == b else [prefix.rstrip(".")]
-
-
 def check_from_dir(from_dir: str, cfg: dict) -> Path:
     """The run directory of --from, checked before any work: it holds config.yaml and
     solution.npz of a run solved for the same problem (SAME_PROBLEM_SECTIONS) as `cfg`."""
@@ -626,7 +619,7 @@ def check_from_dir(from_dir: str, cfg: dict) -> Path:
         theirs = config_mod.load_config(d / "config.yaml")
     except config_mod.ConfigError as e:
         raise config_mod.ConfigError(f"--from: {from_dir}/config.yaml is not a valid config ({e})")
-    diff = [k for s in SAME_PROBLEM_SECTIONS for k in _differences({s: theirs[s]}, {s: cfg[s]})]
+    diff = [k for s in SAME_PROBLEM_SECTIONS for k in config_mod.differing_keys({s: cfg[s]}, {s: theirs[s]})]
     if diff:
         raise config_mod.ConfigError(f"--from: {from_dir} was solved for another config ({', '.join(diff[:4])}"
                                      f"{' ...' if len(diff) > 4 else ''} differ); pass the config it was solved with")
