@@ -646,18 +646,16 @@ def scene(cfg: dict) -> Scene:
     )
 
 
-def read_warm_start(path: str, n_steps: int, nx: int, nu: int) -> dict:
-    """States, controls and (if saved) costates of a solution.npz, checked against the problem.
-
-    The file must be an .npz of eyehand-solve (no pickled objects) with `belief` (N+1, nx) and
-    `controls` (N, nu) of finite numbers, exactly these shapes (no transposes), and `costates`,
-    when present, (N+1, nx) and finite.  Anything else is a ConfigError on nlp.warm_start.
-    """
+def read_solution(path, key: str, want: dict[str, tuple], required: tuple[str, ...],
+                  hints: dict[str, str] | None = None) -> dict:
+    """Every array of a solution.npz of eyehand-solve, those named in `want` checked: numbers of
+    exactly that shape (no transposes), finite, as floats; the `required` ones present (a missing
+    one's message gets `hints[name]`).  The file must be a regular .npz without pickled objects.
+    Anything else is a ConfigError on `key` (the config key or option that named the file)."""
     import zipfile
 
     import numpy as np
 
-    key = "nlp.warm_start"
     name = show(str(path))
     try:
         if not stat.S_ISREG(os.stat(path).st_mode):
@@ -665,11 +663,12 @@ def read_warm_start(path: str, n_steps: int, nx: int, nu: int) -> dict:
         if not zipfile.is_zipfile(path):
             raise ConfigError(f"{key}: expected a solution.npz written by eyehand-solve, {name} is not an .npz archive")
         with np.load(path, allow_pickle=False) as data:
-            files = set(data.files)
-            missing = [k for k in ("belief", "controls") if k not in files]
+            missing = [k for k in required if k not in data.files]
             if missing:
-                raise ConfigError(f"{key}: expected a solution.npz of eyehand-solve, {name} has no {', '.join(missing)}")
-            arrays = {k: data[k] for k in ("belief", "controls", "costates") if k in files}
+                hint = "".join((hints or {}).get(k, "") for k in missing)
+                raise ConfigError(f"{key}: expected a solution.npz of eyehand-solve, {name} has no "
+                                  f"{', '.join(missing)}{hint}")
+            arrays = {k: data[k] for k in data.files}
     except ConfigError:
         raise
     except FileNotFoundError:
@@ -678,16 +677,27 @@ def read_warm_start(path: str, n_steps: int, nx: int, nu: int) -> dict:
         raise ConfigError(f"{key}: cannot read {name} ({e.strerror or e})")
     except (ValueError, zipfile.BadZipFile, EOFError) as e:  # pickled objects, a damaged archive
         raise ConfigError(f"{key}: cannot read {name} as a solution.npz ({clip(str(e).splitlines()[0] if str(e) else type(e).__name__)})")
-    want = {"belief": (n_steps + 1, nx), "controls": (n_steps, nu), "costates": (n_steps + 1, nx)}
-    out = {}
-    for k, arr in arrays.items():
+    for k, shape in want.items():
+        if k not in arrays:
+            continue
+        arr = arrays[k]
         if arr.dtype.kind not in "fiu":
             raise ConfigError(f"{key}: {name}: expected {k} of numbers, got dtype {arr.dtype}")
-        if arr.shape != want[k]:
-            raise ConfigError(f"{key}: {name}: expected {k} of shape {want[k]} (this config's N and belief), "
+        if arr.shape != shape:
+            raise ConfigError(f"{key}: {name}: expected {k} of shape {shape} (this config's N and belief), "
                               f"got {arr.shape}")
         arr = arr.astype(float)
         if not np.all(np.isfinite(arr)):
             raise ConfigError(f"{key}: {name}: expected finite {k}, got NaN or infinite entries")
-        out[k] = arr
+        arrays[k] = arr
+    return arrays
+
+
+def read_warm_start(path: str, n_steps: int, nx: int, nu: int) -> dict:
+    """States, controls and (if saved) costates of a solution.npz, checked against the problem:
+    `belief` (N+1, nx) and `controls` (N, nu) of finite numbers, and `costates`, when present,
+    (N+1, nx) and finite (read_solution).  Anything else is a ConfigError on nlp.warm_start."""
+    out = read_solution(path, "nlp.warm_start",
+                        {"belief": (n_steps + 1, nx), "controls": (n_steps, nu), "costates": (n_steps + 1, nx)},
+                        ("belief", "controls"))
     return {"X": out["belief"], "U": out["controls"], "costates": out.get("costates")}

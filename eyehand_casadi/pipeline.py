@@ -631,18 +631,8 @@ def read_plan(path: Path, problem: EyeHandProblem, policy: str) -> dict:
     want = {"controls": (problem.N, problem.ocp.nu), "belief": (problem.N + 1, problem.ocp.nx)}
     if policy != "open_loop":
         want["gains"] = (problem.N, problem.ocp.nu, problem.ocp.nx)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError) as e:
-        raise config_mod.ConfigError(f"--from: cannot read {path} ({config_mod.clip(str(e) or type(e).__name__)})")
-    for key, shape in want.items():
-        if key not in arrays:
-            why = " (a solve by Ipopt or fatrop has none; policy open_loop needs no gains)" if key == "gains" else ""
-            raise config_mod.ConfigError(f"--from: {path} has no {key}{why}")
-        if arrays[key].shape != shape or not np.all(np.isfinite(arrays[key])):
-            raise config_mod.ConfigError(f"--from: {path}: expected finite {key} of shape {shape}, got {arrays[key].shape}")
-    return arrays
+    return config_mod.read_solution(path, "--from", want, tuple(want),
+                                    {"gains": " (a solve by Ipopt or fatrop has none; policy open_loop needs no gains)"})
 
 
 def plan_summary(problem: EyeHandProblem, plan: Plan, arrays: dict) -> dict:
