@@ -584,8 +584,9 @@ def run_compare(cfg: dict, config_path: str | None, solvers=("ipopt",), cold: bo
 
 def gaze_travel(arrays: dict) -> float:
     """The gaze's path length in a plan (scene widths): 0 for an eye that never moves."""
-    g = np.asarray(arrays["mean"])[:, layout.GAZE:layout.GAZE + 2]
-    return float(np.linalg.norm(np.diff(g, axis=0), axis=1).sum())
+    from .analysis.metrics import path_length
+
+    return path_length(arrays["mean"], layout.GAZE)
 
 # ------------------------------------------------------------------------------------------------
 # The closed loop: eyehand-simulate
@@ -762,15 +763,14 @@ def run_trials(cfg: dict, planned: PlannedPolicy, worlds, which: str, executor, 
     import math
 
     from .executors import DaskExecutor
-    from .simulation.engine import join_parts, simulate_trials
+    from .simulation.engine import join_parts, simulate_trials, trial_slices
     from .simulation.outcomes import aggregate, evaluate_trials
 
     sim, label = cfg["simulate"], which.replace("_", " ")
     T, t0, workers = worlds.trials, time.perf_counter(), executor.workers
     progress = ProgressMap(executor, T, label, echo)
     if isinstance(executor, DaskExecutor):
-        size = max(1, math.ceil(T / (4 * workers)))  # a few slices per worker, for balance
-        slices = [slice(a, min(a + size, T)) for a in range(0, T, size)]
+        slices = trial_slices(T, max(1, math.ceil(T / (4 * workers))))  # a few slices per worker, for balance
         batch = join_parts(progress.map(WorkerTrials(cfg, which, planned.arrays), slices), sim["policy"])
     else:
         kwargs = {"replan_every": sim["replan_every"], "workers": workers, "codegen": codegen_options(cfg)}

@@ -33,6 +33,11 @@ def _xy(mean: np.ndarray, i: int) -> np.ndarray:
     return mean[:, i : i + 2]
 
 
+def path_length(mean: np.ndarray, i: int) -> float:
+    """The length of the path of the planar element whose x is state index i (scene widths)."""
+    return float(np.linalg.norm(np.diff(_xy(np.asarray(mean), i), axis=0), axis=1).sum())
+
+
 def _num(x) -> float | None:
     """A plain float, or None for None/NaN."""
     if x is None:

@@ -441,7 +441,8 @@ def _replan(problem: EyeHandProblem, plan: TrialPlan, worlds: TrialWorlds, runne
 # ------------------------------------------------------------------------------------------------
 # Workers
 # ------------------------------------------------------------------------------------------------
-def _chunks(T: int, size: int) -> list[slice]:
+def trial_slices(T: int, size: int) -> list[slice]:
+    """Trials 0..T-1 as consecutive slices of `size` (the last one shorter)."""
     return [slice(a, min(a + size, T)) for a in range(0, T, size)]
 
 
@@ -516,9 +517,9 @@ class TrialEngine:
         self.prepare(policy, replan_every)  # before forking: the workers inherit what it builds
         run = lambda sl: self.run_part(plan, policy, worlds.subset(sl), replan_every)  # noqa: E731
         if policy != "replan":
-            chunks = _chunks(T, chunk or T)
+            chunks = trial_slices(T, chunk or T)
             return join_parts(executor.map(run, chunks) if executor is not None else [run(sl) for sl in chunks], policy)
-        chunks = _chunks(T, chunk or math.ceil(T / (self.workers if executor is None else 1)))
+        chunks = trial_slices(T, chunk or math.ceil(T / (self.workers if executor is None else 1)))
         if executor is not None:
             return join_parts(executor.map(run, chunks), policy)
         with LocalExecutor(self.workers) as pool:

@@ -29,8 +29,8 @@ import numpy as np
 from ..config import ConfigError, load_config
 from ..io import atomic_write
 from ..model import layout
+from .dense import SHORT  # the fixation labels' one-letter names
 
-SHORT = {"start": "S", "right_gate": "R", "left_gate": "L", "target": "T"}
 
 
 # ------------------------------------------------------------------ the cells' runs
@@ -93,11 +93,11 @@ def gate_fixation_distances(summary: dict) -> dict[str, float | None]:
     return out
 
 
-def path_length(arrays: dict) -> float:
+def hand_path_length(arrays: dict) -> float:
     """Mean path length of the two hands."""
-    mean = np.asarray(arrays["mean"])
-    return float(np.mean([np.linalg.norm(np.diff(mean[:, i:i + 2], axis=0), axis=1).sum()
-                          for i in (layout.HAND1, layout.HAND2)]))
+    from ..analysis.metrics import path_length
+
+    return float(np.mean([path_length(arrays["mean"], i) for i in (layout.HAND1, layout.HAND2)]))
 
 
 # ------------------------------------------------------------------ tables and files
@@ -329,7 +329,7 @@ def regime_row(name: str, cfg: dict, summary: dict, arrays: dict) -> dict:
         "lead_right_s": lead["right"]["lead_s"], "lead_left_s": lead["left"]["lead_s"],
         "fixations_between": bool(gate_fix) and all(dist[g] is None or dist[g] <= half[g] for g in half),
         "min_obstacle_distance": summary["min_obstacle_distance"]["value"],
-        "hand_path_length": path_length(arrays),
+        "hand_path_length": hand_path_length(arrays),
         "speed_ratio_right": speed["right"]["ratio"], "speed_ratio_left": speed["left"]["ratio"],
         "gates_passed": all(summary["gates_passed"].values()),
         "terminal_error": max(summary["terminal_error"].values()),
