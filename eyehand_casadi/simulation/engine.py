@@ -504,6 +504,10 @@ class TrialEngine:
         and calls this is how the trials run on a cluster (pipeline.WorkerTrials)."""
         plan = _checked(self.problem, plan, policy, worlds, replan_every)
         self.prepare(policy, replan_every)
+        return self._part(plan, policy, worlds, replan_every)
+
+    def _part(self, plan: TrialPlan, policy: str, worlds: TrialWorlds, replan_every: int) -> tuple:
+        """run_part of a plan and worlds already checked, the engine prepared."""
         if policy != "replan":
             return _full_horizon(self.problem, plan, worlds, self.runner)
         return _replan(self.problem, plan, worlds, self.serial_runner, self.replanner, replan_every)
@@ -515,7 +519,7 @@ class TrialEngine:
         chunk = _check_int("chunk", chunk, allow_none=True)
         T = worlds.trials
         self.prepare(policy, replan_every)  # before forking: the workers inherit what it builds
-        run = lambda sl: self.run_part(plan, policy, worlds.subset(sl), replan_every)  # noqa: E731
+        run = lambda sl: self._part(plan, policy, worlds.subset(sl), replan_every)  # noqa: E731
         if policy != "replan":
             chunks = trial_slices(T, chunk or T)
             return join_parts(executor.map(run, chunks) if executor is not None else [run(sl) for sl in chunks], policy)
