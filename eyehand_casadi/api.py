@@ -15,17 +15,17 @@ when complete (RunDirectory).  If the solve fails with an internal error, the ru
 from __future__ import annotations
 
 import copy
-import json
 import tempfile
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from . import config as config_mod
-from .io import RunDirectory, write_bytes_atomic, write_yaml_atomic
+from . import runs
+from .io import RunDirectory
+from .pipeline.settings import configured_output_dir
 
 
 @dataclass
@@ -112,28 +112,29 @@ class Run:
         return self._plot(plot_uncertainty, path, formats)
 
 
-def _with_overrides(config, overrides) -> tuple[dict, str | None]:
+def _with_overrides(config, overrides, **output) -> tuple[dict, str | None]:
     """(resolved config, config path) from a YAML path (None: the defaults) or a config mapping
-    (e.g. a loaded config.yaml, or just the sections it changes), with the overrides applied."""
+    (e.g. a loaded config.yaml, or just the sections it changes), with the overrides applied, then
+    the `output` keys given (figures=, animate=; None: as configured)."""
     if isinstance(config, dict):
         cfg = config_mod.load_config(None, copy.deepcopy(config))
-        return config_mod.apply_overrides(cfg, overrides or ()), None
-    return config_mod.load_config(config, overrides or ()), (str(config) if config is not None else None)
+        cfg, path = config_mod.apply_overrides(cfg, overrides or ()), None
+    else:
+        cfg, path = config_mod.load_config(config, overrides or ()), (str(config) if config is not None else None)
+    given = {f"output.{k}": bool(v) for k, v in output.items() if v is not None}
+    return (config_mod.apply_overrides(cfg, given) if given else cfg), path
 
 
 def _stage(cfg: dict, config_path: str | None, out, overwrite: bool, write: bool, suffix: str = ""):
-    """(RunDirectory or None, staging path): the output directory checked before any work."""
-    from .pipeline import default_out_dir
-
+    """(config, RunDirectory or None, staging path): the output directory (runs.output_dir: `out`,
+    else the config's output.dir, else a fresh runs/ directory) chosen once and checked before any
+    work, and set as the config's output.dir."""
     if not write:
-        return None, Path(tempfile.mkdtemp(prefix="eyehand-run-"))
-    if out is not None:
-        cfg["output"]["dir"] = str(out)
-    if not cfg["output"]["dir"]:
-        d = default_out_dir(config_path)
-        cfg["output"]["dir"] = str(d.with_name(d.name + suffix))
-    run_dir = RunDirectory(cfg["output"]["dir"], overwrite=overwrite)
-    return run_dir, run_dir.stage()
+        return cfg, None, Path(tempfile.mkdtemp(prefix="eyehand-run-"))
+    final = runs.output_dir(out or configured_output_dir(cfg), config_path, suffix)
+    cfg = config_mod.apply_overrides(cfg, {"output.dir": str(final)})
+    run_dir = RunDirectory(final, overwrite=overwrite)
+    return cfg, run_dir, run_dir.stage()
 
 
 def _finish(run_dir: RunDirectory | None, staging: Path, cfg: dict, body):
@@ -155,14 +156,12 @@ def _finish(run_dir: RunDirectory | None, staging: Path, cfg: dict, body):
             raise
         for p in staging.iterdir():  # a failed run keeps only what says why
             shutil.rmtree(p) if p.is_dir() else p.unlink()
-        write_yaml_atomic(staging / "config.yaml", cfg)
-        text = "".join(traceback.format_exception(type(e), e, e.__traceback__))
-        write_bytes_atomic(staging / "traceback.txt", text.encode())
+        runs.write_failure(staging, cfg, "".join(traceback.format_exception(type(e), e, e.__traceback__)))
         try:
             final = run_dir.publish()
-            e.traceback_file = str(final / "traceback.txt")
+            e.traceback_file = str(final / runs.TRACEBACK)
         except (OSError, ValueError):
-            e.traceback_file = str(staging / "traceback.txt")
+            e.traceback_file = str(staging / runs.TRACEBACK)
         raise
     if run_dir is not None:
         run_dir.publish()
@@ -186,12 +185,8 @@ def solve(config: str | Path | dict | None = None, overrides: dict | list | tupl
     """
     from .pipeline import run_solve
 
-    cfg, path = _with_overrides(config, overrides)
-    if figures is not None:
-        cfg["output"]["figures"] = bool(figures)
-    if animate is not None:
-        cfg["output"]["animate"] = bool(animate)
-    run_dir, staging = _stage(cfg, path, out, overwrite, write)
+    cfg, path = _with_overrides(config, overrides, figures=figures, animate=animate)
+    cfg, run_dir, staging = _stage(cfg, path, out, overwrite, write)
     out_run = _finish(run_dir, staging, cfg, lambda: run_solve(cfg, path, echo=echo, write_dir=staging))
     arrays = out_run.arrays if out_run.arrays is not None else {}
     return Run(config=cfg, summary=out_run.summary, arrays=dict(arrays), out_dir=out_run.out_dir if write else None)
@@ -205,7 +200,7 @@ def compare(config: str | Path | dict | None = None, overrides: dict | list | tu
 
     cfg, path = _with_overrides(config, overrides)
     check_compare_config(cfg)  # before anything is built or written
-    run_dir, staging = _stage(cfg, path, out, overwrite, write, suffix="-compare")
+    cfg, run_dir, staging = _stage(cfg, path, out, overwrite, write, suffix="-compare")
     return _finish(run_dir, staging, cfg,
                    lambda: run_compare(cfg, path, solvers=tuple(solvers), cold=cold, echo=echo, write_dir=staging))
 
@@ -233,13 +228,11 @@ def simulate(config: str | Path | dict | None = None, overrides: dict | list | t
     config keys (`simulate.*`, `seed`, `world.*`), e.g. overrides={"simulate.trials": 200}."""
     from .pipeline import check_from_dir, check_simulate_config, run_simulate
 
-    cfg, path = _with_overrides(config, overrides)
-    if figures is not None:
-        cfg["output"]["figures"] = bool(figures)
+    cfg, path = _with_overrides(config, overrides, figures=figures)
     check_simulate_config(cfg)  # before anything is built or written
     if from_dir is not None:
         check_from_dir(str(from_dir), cfg)
-    run_dir, staging = _stage(cfg, path, out, overwrite, write, suffix="-simulate")
+    cfg, run_dir, staging = _stage(cfg, path, out, overwrite, write, suffix="-simulate")
     result = _finish(run_dir, staging, cfg, lambda: run_simulate(
         cfg, path, None if from_dir is None else str(from_dir), echo=echo, write_dir=staging))
     return Simulation(config=cfg, report=result.report, out_dir=result.out_dir if write else None,
@@ -250,12 +243,6 @@ def load(run_dir: str | Path) -> Run:
     """The Run of a directory written by eyehand-solve (or solve): config.yaml, summary.json,
     solution.npz."""
     d = Path(run_dir)
-    missing = [n for n in ("config.yaml", "summary.json", "solution.npz") if not (d / n).is_file()]
-    if missing:
-        why = " (a failed run: see traceback.txt)" if (d / "traceback.txt").is_file() else ""
-        raise FileNotFoundError(f"{d}: not a run directory of eyehand-solve, no {', '.join(missing)}{why}")
-    cfg = config_mod.load_config(d / "config.yaml")
-    summary = json.loads((d / "summary.json").read_text())
-    with np.load(d / "solution.npz", allow_pickle=False) as data:
-        arrays: dict[str, Any] = {k: data[k] for k in data.files}
-    return Run(config=cfg, summary=summary, arrays=arrays, out_dir=d)
+    runs.check_solve_dir(d)
+    cfg = config_mod.load_config(d / runs.CONFIG)
+    return Run(config=cfg, summary=runs.read_summary(d).data, arrays=runs.read_run_solution(d), out_dir=d)

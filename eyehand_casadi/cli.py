@@ -17,7 +17,7 @@ import traceback
 
 from .config import ConfigError
 from .io import OutputError, error_summary, one_line
-from .solvers.common import NLP_SOLVERS, SOLVERS
+from .choices import NLP_SOLVERS, POLICIES, SOLVERS
 
 EXIT_OK = 0
 EXIT_NOT_CONVERGED = 1
@@ -161,8 +161,6 @@ def _positive_int(text: str) -> int:
 
 
 def simulate_main(argv=None) -> int:
-    from .simulation.engine import POLICIES
-
     ap = _common_parser("eyehand-simulate", "Execute the belief-space plan and the certainty-equivalent plan of a "
                         "config in sampled true worlds (the same worlds for both) and compare what they achieve.")
     ap.add_argument("--from", dest="from_dir", default=None, metavar="RUN_DIR",

@@ -14,22 +14,21 @@ import difflib
 import math
 import os
 import re
-import reprlib
 import shlex
 import stat
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 import yaml
 
+from .choices import BACKENDS, EXECUTORS, POLICIES, REGULARIZATIONS, SOLVERS
 from .codegen import CodegenOptions
-from .executors import EXECUTORS
+from .errors import ConfigError, clip, show
 from .model.belief import BELIEFS
-from .model.parameters import LATENCY_MODELS, LATENCY_NORMS, PROPRIOCEPTIVE_CAPS, ModelParameters, Scene
-from .simulation.engine import POLICIES
-from .solvers.common import BACKENDS, REGULARIZATIONS, SOLVERS, DDPOptions
+from .model.parameters import LATENCY_MODELS, LATENCY_NORMS, PROPRIOCEPTIVE_CAPS
+from .runs import read_init_controls
+from .solvers.common import DDPOptions
 from .solvers.nlp import NLPOptions
 
 # The defaults ship inside the package (configs/default.yaml is a link to this file), so an installed
@@ -45,28 +44,6 @@ MAX_INT = 10**9
 # Every number of the config is a physical scale, a weight or a tolerance: outside this range it
 # overflows (or underflows to 0) once squared in a variance or a cost.
 MAX_MAGNITUDE = 1e12
-
-
-class ConfigError(ValueError):
-    """A mistake in the user's configuration: shown as one line, exit code 2."""
-
-
-def clip(text: str, n: int = 80) -> str:
-    """A message's prose (e.g. a parser's complaint) cut to n characters, on one line."""
-    text = show(str(text))[1:-1] if not str(text).isprintable() else str(text)
-    return text if len(text) <= n else text[: n - 3] + "..."
-
-
-def show(value) -> str:
-    """A short, one-line repr of a user's value for an error message (whatever its size or depth)."""
-    short = reprlib.Repr()
-    short.maxstring = short.maxother = 60
-    short.maxlist, short.maxlevel = 6, 3
-    try:
-        text = short.repr(value)
-    except (ValueError, RecursionError):  # an int with more digits than Python prints
-        text = f"<{type(value).__name__} too large to print>"
-    return text.encode("unicode_escape").decode("ascii") if not text.isprintable() else text
 
 
 @dataclass(frozen=True)
@@ -576,7 +553,7 @@ def apply_overrides(cfg: dict, overrides: list[str] | tuple[str, ...] | dict = (
             raise ConfigError(f"{section}.scheduler: expected the dask scheduler's address (tcp://HOST:PORT) "
                               f"for {section}.executor dask (where the {what} run)")
     if cfg["search"]["init"] is not None:
-        load_init_controls(cfg)
+        read_init_controls(cfg["search"]["init"], cfg["horizon"]["N"])
     return cfg
 
 
@@ -602,102 +579,3 @@ def changed_keys(cfg: dict, numbers_only: bool = True) -> list[str]:
     """Dotted keys whose value differs from the packaged defaults (numbers only by default): the
     suspects when a config passes validation and the model still is not finite."""
     return differing_keys(cfg, load_config(None), _is_number if numbers_only else (lambda value: True))
-
-
-def load_init_controls(cfg: dict) -> np.ndarray:
-    """The controls (N, 6) of `search.init`: a solution.npz of eyehand-solve or any .npz with an
-    array `controls` of shape (N, 6), finite; anything else is a ConfigError."""
-    path = cfg["search"]["init"]
-    want = (cfg["horizon"]["N"], 6)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if "controls" not in data.files:
-                raise ConfigError(f"search.init: {path} has no array 'controls' (expected a solution.npz or an .npz "
-                                  f"with controls of shape {want})")
-            U = data["controls"]
-    except ConfigError:
-        raise
-    except (OSError, ValueError, EOFError) as e:
-        raise ConfigError(f"search.init: cannot read {path} as an .npz file ({str(e).splitlines()[0] if str(e) else type(e).__name__})")
-    if U.shape != want or not np.issubdtype(U.dtype, np.number):
-        raise ConfigError(f"search.init: {path} has controls of shape {U.shape} ({U.dtype}), this config needs {want} numbers "
-                          "(the same horizon.N)")
-    U = U.astype(float)
-    if not np.all(np.isfinite(U)):
-        raise ConfigError(f"search.init: {path} has non-finite controls")
-    return U
-
-
-def model_parameters(cfg: dict) -> ModelParameters:
-    m, c = cfg["model"], cfg["cost"]
-    return ModelParameters(tau=cfg["horizon"]["tau"], **m, **c)
-
-
-def scene(cfg: dict) -> Scene:
-    sc, pr = cfg["scene"], cfg["prior"]
-    gates = sc["gates"]
-    return Scene(
-        hand1_start=tuple(sc["hand1_start"]), hand2_start=tuple(sc["hand2_start"]),
-        gaze_start=tuple(sc["gaze_start"]), target=tuple(sc["target"]),
-        obstacles=tuple(tuple(p) for p in gates["left"] + gates["right"]),
-        k0=sc["k0"], prior_hand_variance=pr["hand_variance"],
-        prior_target_variance=pr["target_variance"], prior_obstacle_variance=pr["obstacle_variance"],
-        prior_gate_offset_variance=pr["gate_offset_variance"], prior_scene_offset_variance=pr["scene_offset_variance"],
-    )
-
-
-def read_solution(path, key: str, want: dict[str, tuple], required: tuple[str, ...],
-                  hints: dict[str, str] | None = None) -> dict:
-    """Every array of a solution.npz of eyehand-solve, those named in `want` checked: numbers of
-    exactly that shape (no transposes), finite, as floats; the `required` ones present (a missing
-    one's message gets `hints[name]`).  The file must be a regular .npz without pickled objects.
-    Anything else is a ConfigError on `key` (the config key or option that named the file)."""
-    import zipfile
-
-    import numpy as np
-
-    name = show(str(path))
-    try:
-        if not stat.S_ISREG(os.stat(path).st_mode):
-            raise ConfigError(f"{key}: {name} is not a regular file")
-        if not zipfile.is_zipfile(path):
-            raise ConfigError(f"{key}: expected a solution.npz written by eyehand-solve, {name} is not an .npz archive")
-        with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in required if k not in data.files]
-            if missing:
-                hint = "".join((hints or {}).get(k, "") for k in missing)
-                raise ConfigError(f"{key}: expected a solution.npz of eyehand-solve, {name} has no "
-                                  f"{', '.join(missing)}{hint}")
-            arrays = {k: data[k] for k in data.files}
-    except ConfigError:
-        raise
-    except FileNotFoundError:
-        raise ConfigError(f"{key}: {name} not found")
-    except OSError as e:
-        raise ConfigError(f"{key}: cannot read {name} ({e.strerror or e})")
-    except (ValueError, zipfile.BadZipFile, EOFError) as e:  # pickled objects, a damaged archive
-        raise ConfigError(f"{key}: cannot read {name} as a solution.npz ({clip(str(e).splitlines()[0] if str(e) else type(e).__name__)})")
-    for k, shape in want.items():
-        if k not in arrays:
-            continue
-        arr = arrays[k]
-        if arr.dtype.kind not in "fiu":
-            raise ConfigError(f"{key}: {name}: expected {k} of numbers, got dtype {arr.dtype}")
-        if arr.shape != shape:
-            raise ConfigError(f"{key}: {name}: expected {k} of shape {shape} (this config's N and belief), "
-                              f"got {arr.shape}")
-        arr = arr.astype(float)
-        if not np.all(np.isfinite(arr)):
-            raise ConfigError(f"{key}: {name}: expected finite {k}, got NaN or infinite entries")
-        arrays[k] = arr
-    return arrays
-
-
-def read_warm_start(path: str, n_steps: int, nx: int, nu: int) -> dict:
-    """States, controls and (if saved) costates of a solution.npz, checked against the problem:
-    `belief` (N+1, nx) and `controls` (N, nu) of finite numbers, and `costates`, when present,
-    (N+1, nx) and finite (read_solution).  Anything else is a ConfigError on nlp.warm_start."""
-    out = read_solution(path, "nlp.warm_start",
-                        {"belief": (n_steps + 1, nx), "controls": (n_steps, nu), "costates": (n_steps + 1, nx)},
-                        ("belief", "controls"))
-    return {"X": out["belief"], "U": out["controls"], "costates": out.get("costates")}

@@ -25,7 +25,6 @@ import pickle
 import queue
 from typing import Callable, Iterable
 
-EXECUTORS = ("local", "dask")
 CONNECT_TIMEOUT_S = 5.0  # an unreachable scheduler is an error after this long, not a hang
 
 

@@ -36,10 +36,31 @@ from .model import layout
 from .problem import EyeHandProblem
 from .solvers.result import SolverResult
 
-__all__ = ["ORDER_TOKENS", "Start", "SearchResult", "build_starts", "route_starts", "run_search",
+__all__ = ["ORDER_TOKENS", "SearchOptions", "Start", "SearchResult", "build_starts", "route_starts", "run_search",
            "starts_summary", "given_start", "random_starts", "StartRunner", "Search"]
 
 THROUGH = ("through", "through")
+
+
+@dataclass(frozen=True)
+class SearchOptions:
+    """What the search's stages take (the config's `search` section, read once by
+    pipeline.settings): the gaze orders x lead times x target delays of stage 1 and the minimum
+    dwell between jumps and the saccade's duration of every guess; the hand routes of stage 2;
+    the plans, steps and budget of the timing stage 3; the plain still-gaze start; and how many of
+    a surrogate search's plans are re-solved."""
+
+    orders: tuple[tuple[str, ...], ...]
+    lead_times_s: tuple[float, ...]
+    target_delays_s: tuple[float, ...]
+    min_dwell_s: float
+    saccade_s: float
+    routes: tuple[tuple[str, str], ...]
+    refine_plans: int
+    refine_steps_s: tuple[float, ...]
+    refine_max_solves: int
+    include_plain: bool
+    surrogate_plans: int
 
 
 @dataclass(frozen=True)
@@ -111,30 +132,30 @@ def schedule_name(schedule, routes=THROUGH) -> str:
     return name if routes == THROUGH else f"{name} hands {routes[0]}/{routes[1]}"
 
 
-def make_start(problem: EyeHandProblem, schedule, routes, stage: str, search_cfg: dict,
+def make_start(problem: EyeHandProblem, schedule, routes, stage: str, options: SearchOptions,
                hands_U: np.ndarray | None = None) -> Start:
     """A start from a schedule and routes; hands_U (N, 4) replaces the routes' hand controls
     (a warm start from a solved plan's hands)."""
     sc, N, tau = problem.scene, problem.N, problem.params.tau
     points = schedule_points(problem)
     U0 = initial_guess(sc, N, tau, [(t, points[lab]) for t, lab in schedule], routes,
-                       search_cfg["saccade_s"])
+                       options.saccade_s)
     if hands_U is not None:
         U0[:, :4] = hands_U
     name = "plain" if stage == "plain" else schedule_name(schedule, routes)
     return Start(name, tuple(schedule), tuple(routes), stage, U0)
 
 
-def _clip_schedule(times, labels, search_cfg, horizon, tau):
+def _clip_schedule(times, labels, options: SearchOptions, horizon, tau):
     out, t_prev = [], -np.inf
     for t, lab in zip(times, labels):
-        t = float(np.clip(max(t, t_prev + search_cfg["min_dwell_s"]), tau, horizon - 2 * tau))
+        t = float(np.clip(max(t, t_prev + options.min_dwell_s), tau, horizon - 2 * tau))
         out.append((round(t, 6), lab))
         t_prev = t
     return tuple(out)
 
 
-def build_starts(problem: EyeHandProblem, search_cfg: dict, init_U0: np.ndarray | None = None) -> list[Start]:
+def build_starts(problem: EyeHandProblem, options: SearchOptions, init_U0: np.ndarray | None = None) -> list[Start]:
     """Stage 1: the plain start (still gaze), one start per order x lead time x target delay
     (hands through their gates), and the start read from `search.init` if given.
 
@@ -145,12 +166,12 @@ def build_starts(problem: EyeHandProblem, search_cfg: dict, init_U0: np.ndarray 
     N, tau = problem.N, problem.params.tau
     crossing = gate_crossing_times(problem)
     starts = []
-    if search_cfg["include_plain"]:
-        starts.append(make_start(problem, (), THROUGH, "plain", search_cfg))
+    if options.include_plain:
+        starts.append(make_start(problem, (), THROUGH, "plain", options))
     if init_U0 is not None:
         starts.append(given_start("init", init_U0))
-    for order, lead, delay in itertools.product(search_cfg["orders"], search_cfg["lead_times_s"],
-                                                search_cfg["target_delays_s"]):
+    for order, lead, delay in itertools.product(options.orders, options.lead_times_s,
+                                                options.target_delays_s):
         labels = [_resolve(tok, crossing) for tok in order]
         times, last_gate_time = [], 0.0
         for label in labels:
@@ -159,15 +180,15 @@ def build_starts(problem: EyeHandProblem, search_cfg: dict, init_U0: np.ndarray 
             else:
                 last_gate_time = crossing[label.split("_")[0]]
                 times.append(last_gate_time - lead)
-        schedule = _clip_schedule(times, labels, search_cfg, N * tau, tau)
-        starts.append(make_start(problem, schedule, THROUGH, "schedule", search_cfg))
+        schedule = _clip_schedule(times, labels, options, N * tau, tau)
+        starts.append(make_start(problem, schedule, THROUGH, "schedule", options))
     return unique_starts(starts)
 
 
-def route_starts(problem: EyeHandProblem, schedule, search_cfg: dict) -> list[Start]:
+def route_starts(problem: EyeHandProblem, schedule, options: SearchOptions) -> list[Start]:
     """Stage 2: the schedule with every hand-route pair of `search.routes` but through/through."""
-    return [make_start(problem, schedule, tuple(r), "route", search_cfg)
-            for r in search_cfg["routes"] if tuple(r) != THROUGH]
+    return [make_start(problem, schedule, tuple(r), "route", options)
+            for r in options.routes if tuple(r) != THROUGH]
 
 
 def unique_starts(starts: list[Start], seen: set | None = None) -> list[Start]:
@@ -225,12 +246,12 @@ def best_index(results: list[SolverResult]) -> int:
     return min(range(len(results)), key=lambda i: rank_key(results[i]))
 
 
-def _timing_candidates(start: Start, delta: float, search_cfg: dict, horizon: float, tau: float):
+def _timing_candidates(start: Start, delta: float, options: SearchOptions, horizon: float, tau: float):
     """Schedules with one jump moved by +-delta, clipped to the trial (so that a coarse step can
     move the first jump to the trial's start), order kept, jumps at least min_dwell apart."""
     times = [t for t, _ in start.schedule]
     labels = [lab for _, lab in start.schedule]
-    gap = search_cfg["min_dwell_s"]
+    gap = options.min_dwell_s
     out = []
     for j, sign in itertools.product(range(len(times)), (1.0, -1.0)):
         new = list(times)
@@ -245,8 +266,8 @@ class Search:
     """The three stages of the module docstring over one problem and one StartRunner; every start
     solved is appended to `starts` / `results`."""
 
-    def __init__(self, problem: EyeHandProblem, search_cfg: dict, runner: StartRunner, echo=print):
-        self.problem, self.cfg, self.runner, self.echo = problem, search_cfg, runner, echo
+    def __init__(self, problem: EyeHandProblem, options: SearchOptions, runner: StartRunner, echo=print):
+        self.problem, self.options, self.runner, self.echo = problem, options, runner, echo
         self.starts: list[Start] = []
         self.results: list[SolverResult] = []
         self._seen: set = set()
@@ -269,16 +290,16 @@ class Search:
 
     def refine_timing(self, i: int) -> int:
         """Pattern search on the jump times of plan i (stage 3); returns the index of the best."""
-        problem, cfg = self.problem, self.cfg
+        problem, options = self.problem, self.options
         horizon, tau = problem.N * problem.params.tau, problem.params.tau
         incumbent = i
-        budget = cfg["refine_max_solves"]
-        for delta in cfg["refine_steps_s"]:
+        budget = options.refine_max_solves
+        for delta in options.refine_steps_s:
             while budget > 0:
                 inc_start, inc_res = self.starts[incumbent], self.results[incumbent]
                 hands = np.asarray(inc_res.U)[:, :4]
-                cands = [make_start(problem, sch, inc_start.routes, "timing", cfg, hands_U=hands)
-                         for sch in _timing_candidates(inc_start, delta, cfg, horizon, tau)]
+                cands = [make_start(problem, sch, inc_start.routes, "timing", options, hands_U=hands)
+                         for sch in _timing_candidates(inc_start, delta, options, horizon, tau)]
                 new = self.solve(cands[:budget], report=False)
                 budget -= len(new)
                 if not new:
@@ -290,20 +311,20 @@ class Search:
         return incumbent
 
 
-def run_search(problem: EyeHandProblem, search_cfg: dict, solve: Callable[[np.ndarray], SolverResult],
+def run_search(problem: EyeHandProblem, options: SearchOptions, solve: Callable[[np.ndarray], SolverResult],
                workers: int = 0, echo=print, init_U0: np.ndarray | None = None, executor=None) -> SearchResult:
     """The three-stage search (module docstring); the best plan is the cheapest converged one.
     The starts run on `executor` (eyehand_casadi/executors.py) when given, else on `workers`
     forked processes."""
     t0 = time.perf_counter()
     with StartRunner(solve, workers, executor) as runner:
-        search = Search(problem, search_cfg, runner, echo)
-        stage1 = search.solve(build_starts(problem, search_cfg, init_U0))
+        search = Search(problem, options, runner, echo)
+        stage1 = search.solve(build_starts(problem, options, init_U0))
         scheduled = [i for i in stage1 if search.starts[i].schedule] or stage1
         best_schedule = search.starts[search.best(scheduled)].schedule
-        search.solve(route_starts(problem, best_schedule, search_cfg))
+        search.solve(route_starts(problem, best_schedule, options))
         refined = []
-        for i in distinct_best(search, search_cfg["refine_plans"]):
+        for i in distinct_best(search, options.refine_plans):
             before = search.results[i].cost
             j = search.refine_timing(i)
             refined.append(j)
@@ -313,7 +334,7 @@ def run_search(problem: EyeHandProblem, search_cfg: dict, solve: Callable[[np.nd
     return SearchResult(search.starts, search.results, best, time.perf_counter() - t0)
 
 
-def run_surrogate_search(problem: EyeHandProblem, surrogate: EyeHandProblem, search_cfg: dict,
+def run_surrogate_search(problem: EyeHandProblem, surrogate: EyeHandProblem, options: SearchOptions,
                          solve: Callable[[np.ndarray], SolverResult],
                          surrogate_solve: Callable[[np.ndarray], SolverResult],
                          workers: int = 0, echo=print, init_U0: np.ndarray | None = None,
@@ -329,8 +350,8 @@ def run_surrogate_search(problem: EyeHandProblem, surrogate: EyeHandProblem, sea
     to the problem's own optimum.
     """
     t0 = time.perf_counter()
-    stand_in = run_search(surrogate, search_cfg, surrogate_solve, workers, echo, init_U0, executor)
-    picks = distinct_best(stand_in, search_cfg["surrogate_plans"]) or [stand_in.best]
+    stand_in = run_search(surrogate, options, surrogate_solve, workers, echo, init_U0, executor)
+    picks = distinct_best(stand_in, options.surrogate_plans) or [stand_in.best]
     starts = [replace(stand_in.starts[i], stage="surrogate", U0=np.asarray(stand_in.results[i].U))
               for i in picks]
     echo(f"  re-solving the surrogate's {len(starts)} best plans on the problem itself")
@@ -360,7 +381,7 @@ def distinct_best(search: Search | SearchResult, n: int) -> list[int]:
     return out
 
 
-def random_starts(problem: EyeHandProblem, search_cfg: dict, rng: np.random.Generator, count: int) -> list[Start]:
+def random_starts(problem: EyeHandProblem, options: SearchOptions, rng: np.random.Generator, count: int) -> list[Start]:
     """`count` starts drawn at random, for checking the search against a dense random one: a random
     sequence of up to two distinct gates (either order), followed by the target with probability
     0.8; jump times uniform over the trial, sorted, at least min_dwell apart; each hand's route
@@ -368,7 +389,7 @@ def random_starts(problem: EyeHandProblem, search_cfg: dict, rng: np.random.Gene
     from .guesses import HAND_ROUTES
 
     horizon, tau = problem.N * problem.params.tau, problem.params.tau
-    gap = search_cfg["min_dwell_s"]
+    gap = options.min_dwell_s
     starts = []
     while len(starts) < count:
         gates = list(rng.permutation(["left_gate", "right_gate"])[: rng.integers(0, 3)])
@@ -379,7 +400,7 @@ def random_starts(problem: EyeHandProblem, search_cfg: dict, rng: np.random.Gene
         routes = tuple(str(r) for r in rng.choice(HAND_ROUTES, size=2))
         schedule = tuple((round(float(t), 4), lab) for t, lab in zip(times, labels))
         stage = "schedule" if labels else "plain"
-        start = make_start(problem, schedule, routes, stage, search_cfg)
+        start = make_start(problem, schedule, routes, stage, options)
         starts.append(replace(start, name=f"random {schedule_name(schedule, routes)}"))
     return starts
 

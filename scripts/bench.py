@@ -75,9 +75,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from eyehand_casadi.pipeline.settings import run_settings, search_options  # noqa: E402
 from eyehand_casadi import config as config_mod  # noqa: E402
 from eyehand_casadi.executors import resolve_workers  # noqa: E402
-from eyehand_casadi.pipeline import build, codegen_options, ddp_backend, ddp_options, nlp_solver  # noqa: E402
+from eyehand_casadi.pipeline import build, codegen_options, ddp_options, nlp_solver  # noqa: E402
 from eyehand_casadi.problem import build_problem  # noqa: E402
 from eyehand_casadi.search import build_starts, run_search  # noqa: E402
 from eyehand_casadi.simulation import (as_plan, default_solver_factory, mean_plan, reference_trials,  # noqa: E402
@@ -169,10 +170,10 @@ def prepare(cfg: dict, methods=("ddp", "ilqr")) -> tuple:
     """Problem (pipeline.build), its build info, the DDP and iLQR solvers of the config (their
     compiled iterations built with the config's codegen settings, before any fork, so the
     search's workers inherit them) and those compiled iterations (None where none is built)."""
-    problem, info = build(cfg, quiet)
+    problem, info = build(run_settings(cfg), quiet)
     ddp_solvers, iters = {}, {}
     for method in methods:
-        ddp_solvers[method] = DDPSolver(problem.ocp, ddp_options(cfg, method), ddp_backend(cfg), codegen_options(cfg),
+        ddp_solvers[method] = DDPSolver(problem.ocp, ddp_options(cfg, method), run_settings(cfg).backend, codegen_options(cfg),
                                         log=quiet)
         iters[method] = ddp_solvers[method].engine.compiled if ddp_solvers[method].backend == "compiled" else None
     return problem, info, ddp_solvers, iters
@@ -212,7 +213,7 @@ def run_ddp(solver, U0, repeats, floor=None):
 
 def run_nlp(cfg, problem, U0, solver, repeats):
     t0 = time.perf_counter()
-    nlp = nlp_solver(cfg, problem, solver)
+    nlp = nlp_solver(run_settings(cfg), problem, solver)
     build_s = time.perf_counter() - t0
     samples, res = [], None
     for _ in range(repeats):
@@ -301,7 +302,7 @@ def scaling(args, base_sets, beliefs, Ns, scale_tau, horizon_s, max_iter_full, f
             t0 = time.perf_counter()
             problem, info, ddp_solvers, iters = prepare(cfg, ("ddp",))
             one_off = time.perf_counter() - t0
-            starts = build_starts(problem, cfg["search"])
+            starts = build_starts(problem, search_options(cfg))
             start = starts[1] if len(starts) > 1 else starts[0]
             solver = ddp_solvers["ddp"]
             if full:
@@ -496,11 +497,11 @@ def main(argv=None) -> int:
           + ", ".join(f"{m} iteration {built(it)}" for m, it in iters.items()), flush=True)
 
     # --- the search -----------------------------------------------------------------------------------
-    workers = cfg["search"]["workers"]
+    workers = run_settings(cfg).search.execution.workers
     search_samples, search = [], None
     for _ in range(args.search_repeats):
         t0 = time.perf_counter()
-        search = run_search(problem, cfg["search"], ddp_solvers["ddp"].solve, workers, quiet)
+        search = run_search(problem, search_options(cfg), ddp_solvers["ddp"].solve, workers, quiet)
         search_samples.append(time.perf_counter() - t0)
     starts, results, best = search.starts, search.results, search.best
     report["search"] = {"total_s": median(search_samples), "samples_s": search_samples, "n_starts": len(starts),

@@ -26,6 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from eyehand_casadi.pipeline.settings import run_settings
 from eyehand_casadi.executors import LocalExecutor
 from eyehand_casadi.sweep import JOBS, expand, parse_spec, run_cell, run_sweep
 
@@ -100,17 +101,17 @@ def trials_local_vs_dask(trials: int, workers: int, overrides: list[str]):
     quiet = lambda msg: None  # noqa: E731
     cfg = load_config(None, CHEAP + overrides + ["solver.verbose=0", "simulate.policy=replan", "simulate.replan_every=8",
                                                  f"simulate.trials={trials}", f"simulate.workers={workers}"])
-    planned = plan_policy(cfg, "belief", None, quiet, quiet)
+    planned = plan_policy(run_settings(cfg), "belief", None, quiet, quiet)
     worlds = sample_worlds(planned.problem, trials, cfg["seed"], world_setting(cfg))
     t0 = time.perf_counter()
-    with trials_executor(cfg) as pool:
-        local = run_trials(cfg, planned, worlds, "belief", pool, quiet)[0]
+    with trials_executor(run_settings(cfg)) as pool:
+        local = run_trials(run_settings(cfg), planned, worlds, "belief", pool, quiet)[0]
     t_local = time.perf_counter() - t0
     with local_cluster(workers) as cluster, Client(cluster, set_as_default=False) as client:
         client.wait_for_workers(workers)
         t0 = time.perf_counter()
         with DaskExecutor(client=client) as ex:
-            remote = run_trials(cfg, planned, worlds, "belief", ex, quiet)[0]
+            remote = run_trials(run_settings(cfg), planned, worlds, "belief", ex, quiet)[0]
         t_dask = time.perf_counter() - t0
     same = all(np.array_equal(getattr(local, k), getattr(remote, k)) for k in ("true_states", "beliefs", "controls"))
     print(f"closed loop, {trials} trials replanned every 8 steps (N = {cfg['horizon']['N']}): local pool "

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eyehand_casadi.pipeline.settings import run_settings, search_options
 from eyehand_casadi.analysis.metrics import analyse
 from eyehand_casadi.config import ConfigError, apply_overrides, load_config
 from eyehand_casadi.pipeline import build, local_solver, solution_arrays, solve_plan
@@ -52,15 +53,15 @@ def wide_scene(scene: dict) -> dict:
 
 def check(name: str, path: Path, overrides: list[str], count: int, seed: int) -> bool:
     cfg = apply_overrides(load_config(path, overrides), ["search.surrogate=true", "solver.verbose=0"])
-    problem, _ = build(cfg, quiet, print)
+    problem, _ = build(run_settings(cfg), quiet, print)
     t0 = time.perf_counter()
-    plan = solve_plan(cfg, problem, quiet, print)
+    plan = solve_plan(run_settings(cfg), problem, quiet, print)
     t_surrogate = time.perf_counter() - t0
     direct_cfg = apply_overrides(cfg, ["search.surrogate=false"])
-    starts = build_starts(problem, direct_cfg["search"])
-    starts += random_starts(problem, direct_cfg["search"], np.random.default_rng(seed), count)
+    starts = build_starts(problem, search_options(direct_cfg))
+    starts += random_starts(problem, search_options(direct_cfg), np.random.default_rng(seed), count)
     t0 = time.perf_counter()
-    with StartRunner(local_solver(direct_cfg, problem, None, 0, quiet, print), cfg["search"]["workers"]) as runner:
+    with StartRunner(local_solver(run_settings(direct_cfg), problem, None, 0, quiet, print), cfg["search"]["workers"]) as runner:
         results = runner.solve_all(starts)
     t_direct = time.perf_counter() - t0
     print(f"\n{name}: {len(starts)} starts solved directly in the full belief ({t_direct:.0f} s)")

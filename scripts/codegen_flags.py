@@ -19,7 +19,8 @@ import casadi as ca
 import numpy as np
 
 from eyehand_casadi.codegen import compile_functions
-from eyehand_casadi.config import load_config, model_parameters, scene
+from eyehand_casadi.config import load_config
+from eyehand_casadi.pipeline.settings import model_parameters, scene
 from eyehand_casadi.ocp import COMPILED_FUNCTIONS, batched_functions
 from eyehand_casadi.problem import build_problem
 

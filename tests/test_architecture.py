@@ -67,7 +67,7 @@ def _imported_modules(name: str, tree: ast.Module) -> set[str]:
 
 def test_import_graph_has_no_cycle():
     graph = {name: _imported_modules(name, tree) for name, tree in TREES.items()}
-    assert graph["eyehand_casadi.pipeline"] >= {"eyehand_casadi.solvers.ddp"}  # the walk sees imports
+    assert graph["eyehand_casadi.pipeline.build"] >= {"eyehand_casadi.solvers.ddp"}  # the walk sees imports
     state: dict[str, int] = {}  # 1: on the current path, 2: done
 
     def visit(node, path):
@@ -178,8 +178,9 @@ def _packaged_yaml() -> dict:
 
 
 def test_model_and_scene_values_live_only_in_the_yaml():
-    from eyehand_casadi.config import load_config, model_parameters, scene
+    from eyehand_casadi.config import load_config
     from eyehand_casadi.model.parameters import ModelParameters, Scene
+    from eyehand_casadi.pipeline.settings import model_parameters, scene
 
     for cls in (ModelParameters, Scene):
         with_default = [f.name for f in dataclasses.fields(cls)
@@ -225,12 +226,13 @@ def test_config_options_build_the_solver_options_unchanged(default_cfg):
 
 
 def _choice_lists() -> dict[str, tuple]:
+    from eyehand_casadi import choices
     from eyehand_casadi.model import parameters
     from eyehand_casadi.model.belief import BELIEFS
-    from eyehand_casadi.solvers import common
 
-    return {"BELIEFS": BELIEFS, "METHODS": common.METHODS, "REGULARIZATIONS": common.REGULARIZATIONS,
-            "BACKENDS": common.BACKENDS, "NLP_SOLVERS": common.NLP_SOLVERS, "SOLVERS": common.SOLVERS,
+    return {"BELIEFS": BELIEFS, "METHODS": choices.METHODS, "REGULARIZATIONS": choices.REGULARIZATIONS,
+            "BACKENDS": choices.BACKENDS, "NLP_SOLVERS": choices.NLP_SOLVERS, "SOLVERS": choices.SOLVERS,
+            "EXECUTORS": choices.EXECUTORS, "POLICIES": choices.POLICIES,
             "LATENCY_MODELS": parameters.LATENCY_MODELS, "LATENCY_NORMS": parameters.LATENCY_NORMS,
             "PROPRIOCEPTIVE_CAPS": parameters.PROPRIOCEPTIVE_CAPS}
 
@@ -241,7 +243,8 @@ def test_choice_lists_are_defined_once_and_imported():
     lists = _choice_lists()
     uses = {"belief": "BELIEFS", "solver.name": "SOLVERS", "solver.regularization": "REGULARIZATIONS",
             "solver.backend": "BACKENDS", "model.latency_model": "LATENCY_MODELS",
-            "model.latency_norm": "LATENCY_NORMS", "model.proprioceptive_cap": "PROPRIOCEPTIVE_CAPS"}
+            "model.latency_norm": "LATENCY_NORMS", "model.proprioceptive_cap": "PROPRIOCEPTIVE_CAPS",
+            "search.executor": "EXECUTORS", "simulate.executor": "EXECUTORS", "simulate.policy": "POLICIES"}
     for key, list_name in uses.items():
         spec = SCHEMA
         for part in key.split("."):
@@ -257,16 +260,100 @@ def test_choice_lists_are_defined_once_and_imported():
                 key = frozenset(e.value for e in node.elts)
                 if key in wanted:
                     retyped.append(f"{name}:{node.lineno} {wanted[key]}")
-    homes = {"eyehand_casadi.solvers.common:", "eyehand_casadi.model.parameters:"}
+    homes = {"eyehand_casadi.choices:", "eyehand_casadi.model.parameters:"}
     assert [r for r in retyped if not any(r.startswith(h) for h in homes)] == []
 
 
 def test_cli_choices_are_the_solver_lists(capsys):
     from eyehand_casadi.cli import solve_main
-    from eyehand_casadi.solvers.common import SOLVERS
+    from eyehand_casadi.choices import SOLVERS
 
     with pytest.raises(SystemExit):
         solve_main(["--config", "x.yaml", "--solver", "newton"])
     err = capsys.readouterr().err
     assert all(repr(s) in err for s in SOLVERS)
 
+
+
+# ------------------------------------------------------------------------------------------------
+# The layer map: which room may import which
+# ------------------------------------------------------------------------------------------------
+# Each room (a module or a subpackage of eyehand_casadi) has a floor; a module imports only rooms on
+# lower floors, or its own room.  The solvers know nothing of eyes and hands (no model, no problem),
+# the config's schema nothing of the solvers' iterations or the simulation, and nothing below the
+# workflows knows the config's mapping (it gets typed objects, pipeline.settings).
+FLOORS = {
+    "errors": 0, "choices": 0, "io": 0, "scenes": 0,
+    "model": 1, "runs": 1, "executors": 1,
+    "ocp": 2, "analysis": 2,
+    "problem": 3, "guesses": 3, "codegen": 3,
+    "solvers": 4,
+    "config": 5, "search": 5,
+    "simulation": 6,
+    "pipeline": 7,
+    "sweep": 8, "api": 8,
+    "cli": 9,
+    "": 10,  # the package's __init__: the API's names, imported on first use
+}
+# Rooms a room must not import even when they lie below it.
+FORBIDDEN = {"solvers": {"model", "problem", "guesses", "ocp", "search", "config", "runs"},
+             "config": {"simulation", "search", "executors", "pipeline"},
+             "runs": {"config", "pipeline"}}
+
+
+def _room(module: str) -> str:
+    parts = module.split(".")[1:]
+    return parts[0] if parts else ""
+
+
+def test_every_room_has_a_floor():
+    assert sorted({_room(m) for m in MODULES} - set(FLOORS)) == []
+
+
+def test_rooms_import_only_the_floors_below():
+    wrong = []
+    for name, tree in TREES.items():
+        room = _room(name)
+        for target in sorted(_imported_modules(name, tree)):
+            other = _room(target)
+            if other == room:
+                continue
+            if FLOORS[other] >= FLOORS[room] or other in FORBIDDEN.get(room, ()):
+                wrong.append(f"{name} (floor {FLOORS[room]}) imports {target} (floor {FLOORS[other]})")
+    assert wrong == []
+
+
+# ------------------------------------------------------------------------------------------------
+# Measured limits
+# ------------------------------------------------------------------------------------------------
+MAX_MODULE_LINES = 400
+CONFIG_SECTIONS = ("seed", "horizon", "belief", "model", "cost", "scene", "prior", "solver", "nlp", "compare",
+                   "search", "simulate", "world", "codegen", "output")
+# Where a config mapping is read: its own module (schema, loading) and the typed border.
+CONFIG_READERS = {"eyehand_casadi.config", "eyehand_casadi.pipeline.settings",
+                  "eyehand_casadi.sweep.report"}  # the studies' reports, until they leave the package
+
+
+def _config_reads(tree: ast.Module) -> list[int]:
+    """Lines that subscript a config-like name (cfg, config, *_cfg) with a section's name."""
+    return [node.lineno for node in ast.walk(tree)
+            if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name)
+            and (node.value.id in ("cfg", "config") or node.value.id.endswith("_cfg"))
+            and isinstance(node.slice, ast.Constant) and node.slice.value in CONFIG_SECTIONS]
+
+
+def test_the_config_mapping_is_read_in_one_module():
+    reads = [f"{name}:{line}" for name, tree in TREES.items() if name not in CONFIG_READERS
+             for line in _config_reads(tree)]
+    assert reads == []
+    assert _config_reads(TREES["eyehand_casadi.pipeline.settings"])  # the check sees reads
+
+
+def test_solution_npz_is_read_in_one_function():
+    """np.load appears once in the package: in runs.read_solution, the checked reader of every
+    solution.npz (search.init, nlp.warm_start, --from, api.load, the reports)."""
+    loads = [(name, func.name) for name, tree in TREES.items() for func in ast.walk(tree)
+             if isinstance(func, (ast.FunctionDef, ast.AsyncFunctionDef))
+             for node in ast.walk(func) if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+             and node.func.attr == "load" and isinstance(node.func.value, ast.Name) and node.func.value.id == "np"]
+    assert loads == [("eyehand_casadi.runs", "read_solution")]

@@ -5,7 +5,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from eyehand_casadi.config import model_parameters, scene
+from eyehand_casadi.pipeline.settings import model_parameters, run_settings, scene, search_options
 from eyehand_casadi.guesses import plain_guess
 from eyehand_casadi.model import layout
 from eyehand_casadi.model.belief import make_representation
@@ -55,12 +55,12 @@ def test_certainty_equivalent_optimum_keeps_the_eye_still(default_cfg, cache_dir
     cfg["codegen"]["cache_dir"] = str(cache_dir)
     cfg["solver"]["verbose"] = 0
     cfg["search"]["enabled"] = False
-    problem, _ = build(cfg, lambda m: None, certainty_equivalent=True)
-    plain = solve_plan(cfg, problem, lambda m: None).result
-    saccadic = [s for s in build_starts(problem, cfg["search"]) if s.stage == "schedule"][:3]
+    problem, _ = build(run_settings(cfg), lambda m: None, certainty_equivalent=True)
+    plain = solve_plan(run_settings(cfg), problem, lambda m: None).result
+    saccadic = [s for s in build_starts(problem, search_options(cfg)) if s.stage == "schedule"][:3]
     assert saccadic and all(gaze_travel({"mean": problem.split(problem.ocp.rollout(s.U0)[0])[0]}) > 0.3
                             for s in saccadic)
-    solver = local_solver(cfg, problem)
+    solver = local_solver(run_settings(cfg), problem)
     assert plain.converged and gaze_travel(solution_arrays(problem, plain)) < 1e-9
     for start in saccadic:
         res = solver(start.U0)
@@ -68,7 +68,7 @@ def test_certainty_equivalent_optimum_keeps_the_eye_still(default_cfg, cache_dir
         assert res.cost == pytest.approx(plain.cost, rel=1e-9)
         assert gaze_travel(solution_arrays(problem, res)) < 1e-6
     # the belief-space problem keeps a saccadic plan from the same start, cheaper than its still eye
-    belief_problem, _ = build(cfg, lambda m: None)
-    belief_solver = local_solver(cfg, belief_problem)
+    belief_problem, _ = build(run_settings(cfg), lambda m: None)
+    belief_solver = local_solver(run_settings(cfg), belief_problem)
     still, looking = belief_solver(plain_guess(problem.scene, 40, problem.params.tau)), belief_solver(saccadic[0].U0)
     assert looking.cost < still.cost and gaze_travel(solution_arrays(belief_problem, looking)) > 0.3

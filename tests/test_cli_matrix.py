@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
+from eyehand_casadi.pipeline.settings import run_settings
 from eyehand_casadi.config import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -63,7 +64,7 @@ def reference():
     for variant, extra in (("default", []), ("convex", CONVEX_SETS)):
         cfg = load_config(None, ["horizon.N=40", "horizon.tau=0.075", "search.enabled=false", "codegen.enabled=false",
                                  "solver.backend=numpy", *extra])
-        problem, _ = build(cfg, lambda m: None)
+        problem, _ = build(run_settings(cfg), lambda m: None)
         U0 = plain_guess(problem.scene, problem.N, problem.params.tau)
         runs = {m: solve_ddp(problem.ocp, U0, options=ddp_options(cfg, m), backend="numpy") for m in ("ddp", "ilqr")}
         out[variant] = (problem, runs)
@@ -229,7 +230,7 @@ def test_model_variants_run_end_to_end(tmp_path, cheap, isotropic_3, variant):
     saved plan's cost, recomputed in this process from the written config.yaml, is the reported
     one, and its latency follows the variant's eq. 5; the exact belief forms give the isotropic
     run's iterates."""
-    from eyehand_casadi.config import model_parameters
+    from eyehand_casadi.pipeline.settings import model_parameters
     from eyehand_casadi.pipeline import build
 
     out = tmp_path / "run"
@@ -242,7 +243,7 @@ def test_model_variants_run_end_to_end(tmp_path, cheap, isotropic_3, variant):
         key, value = v.split("=")
         section, _, name = key.partition(".")
         assert (cfg[section][name] if name else cfg[section]) == value
-    problem, _ = build(cfg, lambda m: None)
+    problem, _ = build(run_settings(cfg), lambda m: None)
     X, J = problem.ocp.rollout(sol["controls"])
     assert summary["cost"] == pytest.approx(J, rel=1e-9)
     np.testing.assert_allclose(sol["variance"], problem.split(X)[1], rtol=1e-9, atol=0)

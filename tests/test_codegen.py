@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from eyehand_casadi.pipeline.settings import model_parameters, run_settings, scene
 from eyehand_casadi.codegen import compile_functions
-from eyehand_casadi.config import model_parameters, scene
 from eyehand_casadi.ocp import COMPILED_FUNCTIONS
 from eyehand_casadi.problem import build_problem
 
@@ -152,11 +152,11 @@ def test_pipeline_reports_cached_build(default_cfg, tmp_path):
     cfg["codegen"]["cache_dir"] = str(tmp_path)
     cfg["horizon"]["N"] = 10
     lines = []
-    problem1, info1 = build(cfg, lines.append)
-    ddp_solver(cfg, problem1, echo=lines.append)
+    problem1, info1 = build(run_settings(cfg), lines.append)
+    ddp_solver(run_settings(cfg), problem1, echo=lines.append)
     cfg["horizon"]["N"] = 30  # the compiled per-stage library does not depend on N
-    problem2, info2 = build(cfg, lines.append)
-    ddp_solver(cfg, problem2, echo=lines.append)
+    problem2, info2 = build(run_settings(cfg), lines.append)
+    ddp_solver(run_settings(cfg), problem2, echo=lines.append)
     assert not info1.cached and info2.cached
     codegen_lines = [m for m in lines if m.startswith("code generation:")]
     assert "fresh build" in codegen_lines[0] and "cached library" in codegen_lines[1]

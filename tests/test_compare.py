@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from eyehand_casadi.pipeline.settings import run_settings, search_options
 from eyehand_casadi.guesses import plain_guess
 from eyehand_casadi.pipeline import build, ddp_options, run_compare
 from eyehand_casadi.solvers.compare import compare_solutions
@@ -60,12 +61,12 @@ def test_verdict_is_false_for_a_different_local_minimum(coarse_cfg):
     """The still-eye plan (the trap) against the saccadic one: both converged, both KKT points,
     different costs: the verdict must say they disagree and name both costs."""
     cfg = copy.deepcopy(coarse_cfg)
-    problem, _ = build(cfg, lambda m: None)
+    problem, _ = build(run_settings(cfg), lambda m: None)
     plain = solve_ddp(problem.ocp, U0=plain_guess(problem.scene, problem.N, problem.params.tau),
                       options=ddp_options(cfg))
     from eyehand_casadi.search import build_starts
 
-    saccadic = solve_ddp(problem.ocp, U0=build_starts(problem, cfg["search"])[1].U0, options=ddp_options(cfg))
+    saccadic = solve_ddp(problem.ocp, U0=build_starts(problem, search_options(cfg))[1].U0, options=ddp_options(cfg))
     rep = compare_solutions(problem.ocp, saccadic, plain, cfg["compare"])
     assert not rep["agree"]
     assert any("cost" in r for r in rep["reasons"])

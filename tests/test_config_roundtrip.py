@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import yaml
 
-from eyehand_casadi.config import SCHEMA, Field, load_config, model_parameters, scene
+from eyehand_casadi.config import SCHEMA, Field, load_config
+from eyehand_casadi.pipeline.settings import model_parameters, scene
 from eyehand_casadi.io import write_yaml_atomic
 
 

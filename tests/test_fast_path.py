@@ -11,6 +11,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from eyehand_casadi.pipeline.settings import run_settings, search_options
 from eyehand_casadi.ocp import OptimalControlProblem
 from eyehand_casadi.solvers.ddp import ClosedLoopRollout, DDPOptions, solve_ddp
 from eyehand_casadi.codegen import CodegenOptions
@@ -42,13 +43,13 @@ def eyehand(default_cfg, cache_dir):
 
     cfg = copy.deepcopy(default_cfg)  # N = 150, tau = 0.02, isotropic: the default problem
     cfg["codegen"]["cache_dir"] = str(cache_dir)
-    problem, _ = build(cfg, lambda m: None)
+    problem, _ = build(run_settings(cfg), lambda m: None)
     codegen = CodegenOptions(cache_dir=str(cache_dir))
     its = {}
     for method, reg in (("ddp", "quu"), ("ilqr", "quu"), ("ddp", "vxx"), ("ilqr", "vxx")):
         its[method, reg] = build_compiled_iteration(problem.ocp, method, reg, codegen, log=lambda m: None)
         assert its[method, reg] is not None, "the compiled iteration could not be built"
-    starts = build_starts(problem, cfg["search"])
+    starts = build_starts(problem, search_options(cfg))
     return problem.ocp, starts[1].U0, its, codegen  # a saccadic start
 
 

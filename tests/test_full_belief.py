@@ -12,7 +12,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from eyehand_casadi.config import ConfigError, load_config, model_parameters, scene
+from eyehand_casadi.pipeline.settings import model_parameters, run_settings, scene, search_options
+from eyehand_casadi.config import ConfigError, load_config
 from eyehand_casadi.model import layout
 from eyehand_casadi.model.belief import FullBelief
 from eyehand_casadi.model.dynamics import process_noise_covariance
@@ -80,7 +81,7 @@ def problem(cfg):
 def start(problem, cfg):
     from eyehand_casadi.search import build_starts
 
-    return build_starts(problem, cfg["search"])[1].U0  # a saccadic start
+    return build_starts(problem, search_options(cfg))[1].U0  # a saccadic start
 
 
 def test_shared_offsets_correlate_prior_and_process_noise(problem, cfg):
@@ -179,7 +180,7 @@ def test_compiled_solve_gives_the_reference_iterates(problem, start, cfg):
 
 @pytest.fixture(scope="module")
 def solved(problem, start, cfg):
-    return ddp_solver(cfg, problem, echo=lambda m: None, warn=lambda m: None).solve(start)
+    return ddp_solver(run_settings(cfg), problem, echo=lambda m: None, warn=lambda m: None).solve(start)
 
 
 def test_covariance_stays_positive_definite_along_a_solve(solved, problem):

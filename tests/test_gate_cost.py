@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from eyehand_casadi.config import model_parameters
+from eyehand_casadi.pipeline.settings import model_parameters
 from eyehand_casadi.model import layout
 from eyehand_casadi.model.belief import make_representation
 from eyehand_casadi.model.costs import action_cost, gate_cost, obstacle_cost, running_cost

@@ -3,7 +3,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from eyehand_casadi.config import model_parameters, scene
+from eyehand_casadi.pipeline.settings import model_parameters, scene
 from eyehand_casadi.model import layout
 from eyehand_casadi.model.belief import FullBelief, make_representation
 from eyehand_casadi.model.dynamics import mean_step, process_noise_variances

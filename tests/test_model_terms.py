@@ -14,7 +14,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from eyehand_casadi.config import load_config, model_parameters, scene
+from eyehand_casadi.config import load_config
+from eyehand_casadi.pipeline.settings import model_parameters, scene
 from eyehand_casadi.model import costs, dynamics, observation
 from eyehand_casadi.model.belief import FullBelief, make_representation
 from eyehand_casadi.problem import belief_step, build_problem

@@ -4,6 +4,7 @@ import copy
 import numpy as np
 import pytest
 
+from eyehand_casadi.pipeline.settings import run_settings, search_options
 from eyehand_casadi.analysis.metrics import analyse
 from eyehand_casadi.config import ConfigError, load_config
 from eyehand_casadi.pipeline import build, near_optimal, solution_arrays, solve_plan
@@ -12,20 +13,20 @@ from eyehand_casadi.search import build_starts, gate_crossing_times, route_start
 
 @pytest.fixture(scope="module")
 def solved(coarse_cfg):
-    problem, _ = build(coarse_cfg, lambda m: None)
-    return problem, solve_plan(coarse_cfg, problem, lambda m: None)
+    problem, _ = build(run_settings(coarse_cfg), lambda m: None)
+    return problem, solve_plan(run_settings(coarse_cfg), problem, lambda m: None)
 
 
 def test_starts_follow_the_geometry(coarse_cfg):
-    problem, _ = build(coarse_cfg, lambda m: None)
+    problem, _ = build(run_settings(coarse_cfg), lambda m: None)
     crossing = gate_crossing_times(problem)
     assert crossing["right"] < crossing["left"]  # the right gate is lower: reached first
-    starts = build_starts(problem, coarse_cfg["search"])
+    starts = build_starts(problem, search_options(coarse_cfg))
     assert starts[0].name == "plain" and not starts[0].schedule
     first = starts[1].schedule
     assert [lab for _, lab in first] == ["right_gate", "left_gate", "target"]
     assert all(t1 < t2 for (t1, _), (t2, _) in zip(first, first[1:]))
-    routes = route_starts(problem, first, coarse_cfg["search"])
+    routes = route_starts(problem, first, search_options(coarse_cfg))
     assert {s.routes for s in routes} == {("straight", "straight"), ("left", "right"), ("right", "left")}
     # a route around a gate puts the hand's guess outside both obstacles at the gate's level
     around = next(s for s in routes if s.routes == ("left", "right"))
@@ -96,7 +97,7 @@ def test_search_init_adds_a_start_and_bad_files_are_config_errors(coarse_cfg, so
     cfg = copy.deepcopy(coarse_cfg)
     cfg["search"].update(init=str(good), refine_plans=0, orders=[["first_gate", "second_gate", "target"]],
                          lead_times_s=[1.0], target_delays_s=[0.0], routes=[["through", "through"]])
-    p2 = solve_plan(cfg, problem, lambda m: None)
+    p2 = solve_plan(run_settings(cfg), problem, lambda m: None)
     init = [r for s, r in zip(p2.search.starts, p2.search.results) if s.stage == "init"]
     assert len(init) == 1 and init[0].cost == pytest.approx(plan.result.cost, rel=1e-9)
     bad = {"wrong_shape.npz": dict(controls=np.zeros((10, 6))), "no_controls.npz": dict(U=plan.result.U),
@@ -118,8 +119,8 @@ def test_random_scenes_pass_their_gates_and_going_around_costs_more(coarse_cfg, 
     from eyehand_casadi.scenes import random_scenes, scene_overrides
 
     cfg = apply_overrides(coarse_cfg, scene_overrides(random_scenes(0, 2)[index]))
-    problem, _ = build(cfg, lambda m: None)
-    plan = solve_plan(cfg, problem, lambda m: None)
+    problem, _ = build(run_settings(cfg), lambda m: None)
+    plan = solve_plan(run_settings(cfg), problem, lambda m: None)
     assert plan.result.converged
     assert all(analyse(solution_arrays(problem, plan.result))["gates_passed"].values())
     missing = [r.cost for r in plan.search.results

@@ -1,11 +1,12 @@
 """The search's rules with a stub local solver (no optimisation, milliseconds): which start wins,
 and that the starts are solved once each, the same on one worker as on two."""
 import copy
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from eyehand_casadi.config import model_parameters, scene
+from eyehand_casadi.pipeline.settings import model_parameters, scene, search_options
 from eyehand_casadi.problem import build_problem
 from eyehand_casadi.search import THROUGH, Search, Start, StartRunner, best_index, build_starts
 from eyehand_casadi.solvers.result import SolverResult
@@ -89,11 +90,10 @@ def problem(default_cfg):
 
 
 def test_duplicate_starts_are_solved_once(default_cfg, problem):
-    sc = copy.deepcopy(default_cfg["search"])
     # the same order twice (once by name, once by role) and a repeated lead time: duplicate schedules
-    sc["orders"] = [["first_gate", "second_gate", "target"], ["right_gate", "left_gate", "target"]]
-    sc["lead_times_s"] = [1.0, 1.0, 0.7]
-    sc["target_delays_s"] = [0.0]
+    sc = replace(search_options(default_cfg), orders=(("first_gate", "second_gate", "target"),
+                                                      ("right_gate", "left_gate", "target")),
+                 lead_times_s=(1.0, 1.0, 0.7), target_delays_s=(0.0,))
     starts = build_starts(problem, sc)
     keys = [s.key for s in starts]
     assert len(keys) == len(set(keys)) == 3  # plain + two lead times

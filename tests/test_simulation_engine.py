@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eyehand_casadi import config as config_mod
+from eyehand_casadi.pipeline.settings import model_parameters, run_settings, scene, search_options
 from eyehand_casadi.codegen import CodegenOptions
 from eyehand_casadi.executors import LocalExecutor
 from eyehand_casadi.pipeline import build, ddp_solver
@@ -26,9 +26,9 @@ from eyehand_casadi.simulation.reference import NumpyTrialModel
 @pytest.fixture(scope="module")
 def setup(coarse_cfg, cache_dir):
     """(problem, codegen, plain plan, saccadic plan): DDP solutions with their gains."""
-    problem, _ = build(coarse_cfg, lambda m: None)
-    solver = ddp_solver(coarse_cfg, problem, echo=lambda m: None)
-    starts = {s.stage: s for s in reversed(build_starts(problem, coarse_cfg["search"]))}
+    problem, _ = build(run_settings(coarse_cfg), lambda m: None)
+    solver = ddp_solver(run_settings(coarse_cfg), problem, echo=lambda m: None)
+    starts = {s.stage: s for s in reversed(build_starts(problem, search_options(coarse_cfg)))}
     plans = []
     for stage in ("plain", "schedule"):
         res = solver.solve(starts[stage].U0)
@@ -41,7 +41,7 @@ def setup(coarse_cfg, cache_dir):
 def other_belief(coarse_cfg, plan: TrialPlan, belief: str):
     """The problem in another belief representation and the isotropic plan's controls rolled out in
     it, with the isotropic gains on the mean (any gains do for these tests)."""
-    problem = build_problem(config_mod.model_parameters(coarse_cfg), config_mod.scene(coarse_cfg),
+    problem = build_problem(model_parameters(coarse_cfg), scene(coarse_cfg),
                             coarse_cfg["horizon"]["N"], belief)
     lifted = mean_plan(problem, plan.U, plan.K[:, :, :17])
     assert_close(lifted.X[:, :17], plan.X[:, :17])  # the same mean trajectory in either representation

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from eyehand_casadi.analysis.trial_plots import cluster_ellipse, hand_band, plot_figure2, plot_outcomes
-from eyehand_casadi.config import model_parameters, scene
+from eyehand_casadi.pipeline.settings import model_parameters, scene
 from eyehand_casadi.model import layout
 from eyehand_casadi.problem import build_problem
 from eyehand_casadi.simulation import outcomes as oc

@@ -12,7 +12,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from eyehand_casadi.config import ConfigError, apply_overrides, load_config, model_parameters, scene
+from eyehand_casadi.pipeline.settings import model_parameters, run_settings, scene, search_options
+from eyehand_casadi.config import ConfigError, apply_overrides, load_config
 from eyehand_casadi.model import layout
 from eyehand_casadi.model.belief import FullBelief
 from eyehand_casadi.model.dynamics import process_noise_covariance
@@ -82,9 +83,9 @@ def test_the_surrogate_with_a_compact_belief_is_a_config_error():
 
 @pytest.fixture(scope="module")
 def surrogate_plan(cfg):
-    problem, _ = build(cfg, _quiet, _quiet)
+    problem, _ = build(run_settings(cfg), _quiet, _quiet)
     on = apply_overrides(copy.deepcopy(cfg), ["search.surrogate=true"])
-    return problem, solve_plan(on, problem, _quiet, _quiet)
+    return problem, solve_plan(run_settings(on), problem, _quiet, _quiet)
 
 
 def test_the_surrogate_search_is_no_worse_than_the_full_beliefs_own_stage_one(cfg, surrogate_plan):
@@ -99,8 +100,8 @@ def test_the_surrogate_search_is_no_worse_than_the_full_beliefs_own_stage_one(cf
         assert st.stage == "surrogate"
         np.testing.assert_array_equal(st.U0, stand_in[st.name].U)
     assert plan.result.converged
-    with StartRunner(local_solver(cfg, problem, "ddp", 0, _quiet, _quiet), 2) as runner:
-        direct = runner.solve_all(build_starts(problem, cfg["search"]))
+    with StartRunner(local_solver(run_settings(cfg), problem, "ddp", 0, _quiet, _quiet), 2) as runner:
+        direct = runner.solve_all(build_starts(problem, search_options(cfg)))
     best_direct = direct[best_index(direct)]
     assert plan.result.cost <= best_direct.cost * (1 + 1e-6), (plan.result.cost, best_direct.cost)
     assert plan.extra["surrogate"]["plans"] == len(search.surrogate.starts)
@@ -118,7 +119,7 @@ def test_the_surrogate_search_on_a_dask_cluster_equals_the_local_one(cfg, surrog
     with local_cluster(2) as cluster, Client(cluster, set_as_default=False) as client:
         on = apply_overrides(copy.deepcopy(cfg), ["search.surrogate=true", "search.executor=dask",
                                                   f"search.scheduler={cluster.scheduler_address}"])
-        remote = solve_plan(on, problem, _quiet, _quiet)
+        remote = solve_plan(run_settings(on), problem, _quiet, _quiet)
         built = client.run(lambda dask_worker: list(getattr(dask_worker, "eyehand_built", {})))
     assert any("marginal" in k for keys in built.values() for k in keys)  # the stand-in's starts ran there
     for a, b in ((local.search.surrogate, remote.search.surrogate), (local.search, remote.search)):

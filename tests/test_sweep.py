@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
+from eyehand_casadi.pipeline.settings import run_settings, search_options
 from eyehand_casadi.cli import sweep_main
 from eyehand_casadi.executors import DaskExecutor, LocalExecutor
 from eyehand_casadi.sweep import JOBS, expand, parse_spec, run_cell, run_sweep
@@ -141,9 +142,9 @@ def test_the_dask_executor_keeps_order_and_the_search_gives_the_local_result(cli
             assert sorted(done) == [0, 1, 2, 3]
     cfg = load_config(None, cheap + ["search.enabled=true", "search.lead_times_s=[1.0]", "search.target_delays_s=[0.0]",
                                      "search.routes=[[through, through]]", "search.refine_plans=0"])
-    problem, _ = build(cfg, echo=lambda m: None)
-    local = run_search(problem, cfg["search"], local_solver(cfg, problem), 1, echo=lambda m: None)
-    remote = run_search(problem, cfg["search"], WorkerSolve(cfg, "ddp"), echo=lambda m: None, executor=ex)
+    problem, _ = build(run_settings(cfg), echo=lambda m: None)
+    local = run_search(problem, search_options(cfg), local_solver(run_settings(cfg), problem), 1, echo=lambda m: None)
+    remote = run_search(problem, search_options(cfg), WorkerSolve(run_settings(cfg), "ddp"), echo=lambda m: None, executor=ex)
     assert [s.name for s in remote.starts] == [s.name for s in local.starts]
     assert [r.cost for r in remote.results] == [r.cost for r in local.results]
 

@@ -4,6 +4,7 @@ import copy
 import numpy as np
 import pytest
 
+from eyehand_casadi.pipeline.settings import run_settings, search_options
 from eyehand_casadi.analysis.metrics import analyse
 from eyehand_casadi.pipeline import build, local_solver, solution_arrays
 from eyehand_casadi.search import make_start
@@ -19,10 +20,10 @@ def plans(default_cfg, cache_dir):
         cfg["horizon"].update(tau=tau, N=int(round(3.0 / tau)))
         cfg["codegen"]["cache_dir"] = str(cache_dir)
         cfg["solver"]["verbose"] = 0
-        problem, _ = build(cfg, lambda m: None)
+        problem, _ = build(run_settings(cfg), lambda m: None)
         schedule = ((0.04, "right_gate"), (1.0, "left_gate"), (2.15, "target"))
-        start = make_start(problem, schedule, ("through", "through"), "schedule", cfg["search"])
-        res = local_solver(cfg, problem)(start.U0)
+        start = make_start(problem, schedule, ("through", "through"), "schedule", search_options(cfg))
+        res = local_solver(run_settings(cfg), problem)(start.U0)
         out[tau] = (res, analyse(solution_arrays(problem, res)))
     return out
 

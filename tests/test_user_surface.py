@@ -91,8 +91,8 @@ def test_ddp_ends_at_its_wall_bound(cache_dir):
 
     cfg = load_config(None, ["horizon.N=40", "horizon.tau=0.075", "solver.max_wall_s=1e-9",
                              f"codegen.cache_dir={cache_dir}"])
-    problem, _ = pipeline.build(cfg, lambda m: None)
-    solver = pipeline.ddp_solver(cfg, problem, echo=lambda m: None)
+    problem, _ = pipeline.build(pipeline.run_settings(cfg), lambda m: None)
+    solver = pipeline.ddp_solver(pipeline.run_settings(cfg), problem, echo=lambda m: None)
     assert solver.options.max_wall_s == 1e-9
     res = solver.solve(plain_guess(problem.scene, problem.N, problem.params.tau))
     assert res.status == "max_wall_time" and res.iterations <= 1 and not res.converged
@@ -118,7 +118,7 @@ def test_internal_error_exits_3_with_one_line_and_the_traceback_in_the_run(capsy
     def boom(*a, **k):
         raise RuntimeError("boom\nsecond line")
 
-    monkeypatch.setattr(pipeline, "solve_plan", boom)
+    monkeypatch.setattr(pipeline.solve, "solve_plan", boom)  # the name the solve workflow calls
     out = tmp_path / "run"
     code, _, err = run_cli(capsys, *cheap, "--out", str(out))
     assert code == 3
@@ -216,10 +216,10 @@ def test_values_outside_their_physical_range_are_config_errors(override, key):
 
 def test_non_finite_initial_rollout_names_the_changed_keys(default_cfg, monkeypatch, cache_dir):
     cfg = load_config(None, ["horizon.N=40", "horizon.tau=0.075", f"codegen.cache_dir={cache_dir}"])
-    problem, _ = pipeline.build(cfg, lambda m: None)
+    problem, _ = pipeline.build(pipeline.run_settings(cfg), lambda m: None)
     monkeypatch.setattr(problem.ocp, "rollout", lambda U: (np.full((41, problem.ocp.nx), np.nan), np.nan))
     with pytest.raises(ConfigError) as e:
-        pipeline.check_initial_rollout(cfg, problem)
+        pipeline.check_initial_rollout(pipeline.run_settings(cfg), problem)
     msg = str(e.value)
     assert msg.startswith("horizon.tau, horizon.N: expected ") and "not finite" in msg and "codegen" not in msg
 
@@ -227,7 +227,7 @@ def test_non_finite_initial_rollout_names_the_changed_keys(default_cfg, monkeypa
 # 6. bad --out, checked before solving ------------------------------------------------------------
 @pytest.mark.parametrize("where", ["a_file", "below_a_file", "unwritable"])
 def test_bad_out_is_exit_2_before_any_solve(capsys, cheap, tmp_path, monkeypatch, where):
-    monkeypatch.setattr(pipeline, "build", lambda *a, **k: pytest.fail("built before --out was checked"))
+    monkeypatch.setattr(pipeline.solve, "build", lambda *a, **k: pytest.fail("built before --out was checked"))
     afile = tmp_path / "afile"
     afile.write_text("x")
     out = {"a_file": afile, "below_a_file": afile / "run", "unwritable": Path("/proc/eyehand-run")}[where]
@@ -313,7 +313,7 @@ def test_unbalanced_quotes_in_compiler_or_flags_are_config_errors():
 
 def test_unbalanced_quotes_reaching_compile_functions_fall_back(default_cfg, tmp_path):
     from eyehand_casadi.codegen import compile_functions
-    from eyehand_casadi.config import model_parameters, scene
+    from eyehand_casadi.pipeline.settings import model_parameters, scene
     from eyehand_casadi.problem import build_problem
 
     prob = build_problem(model_parameters(default_cfg), scene(default_cfg), 5, "isotropic")
@@ -375,7 +375,7 @@ def test_good_warm_start_is_used(capsys, cheap, tmp_path, solved):
 
 
 def test_compare_rejects_a_warm_start(capsys, cheap, tmp_path, monkeypatch):
-    monkeypatch.setattr(pipeline, "build", lambda *a, **k: pytest.fail("built despite the rejected warm start"))
+    monkeypatch.setattr(pipeline.compare, "build", lambda *a, **k: pytest.fail("built despite the rejected warm start"))
     args = [a for a in cheap if a != "--no-figures"]
     code, _, err = run_cli(capsys, *args, "--set", "nlp.warm_start=/nonexistent.npz",
                            "--out", str(tmp_path / "out"), main=cli.compare_main)

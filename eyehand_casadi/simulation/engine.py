@@ -61,6 +61,7 @@ from statistics import NormalDist
 import casadi as ca
 import numpy as np
 
+from ..choices import POLICIES
 from ..codegen import CodegenOptions, compile_functions
 from ..executors import LocalExecutor
 from ..model import layout
@@ -74,7 +75,6 @@ from ..solvers.ddp import DDPSolver
 from .reference import NumpyTrialModel, numpy_segment, process_noise_root
 from .worlds import TrialWorlds
 
-POLICIES = ("open_loop", "feedback", "replan")
 NEES_DOF = layout.N_UNCERTAIN
 BLOCK_TRIALS = 50  # trials per generated call (the last block is padded)
 

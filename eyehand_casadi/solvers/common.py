@@ -28,12 +28,9 @@ from typing import Callable, NamedTuple
 import casadi as ca
 import numpy as np
 
-# Choice lists, defined once: the config schema, the CLI and the solvers import them.
-METHODS = ("ddp", "ilqr")                 # full second-order DDP | Gauss-Newton iLQR
-REGULARIZATIONS = ("quu", "vxx")          # Quu + mu I | V'xx + mu I
-BACKENDS = ("compiled", "numpy")          # the DDP iteration in generated C | the numpy reference
-NLP_SOLVERS = ("ipopt", "fatrop")         # multiple-shooting NLP solvers
-SOLVERS = METHODS + NLP_SOLVERS           # every local solver of the package
+# The choice lists (defined once in the lowest floor, where the config schema finds them).
+from ..choices import METHODS, REGULARIZATIONS
+
 STATUSES = ("converged", "not_certified", "max_iterations", "max_wall_time", "regularization_limit",
             "line_search_failed")
 DEFAULT_ALPHAS = tuple(float(a) for a in 10.0 ** np.linspace(0.0, -3.0, 11))

@@ -46,12 +46,10 @@ from typing import Iterable
 import casadi as ca
 import numpy as np
 
+from ..choices import BACKENDS, METHODS, REGULARIZATIONS  # noqa: F401  (re-exported for the DDP's users)
 from ..codegen import CodegenOptions
 from .callbacks import Callback, IterationLog
 from .common import (  # noqa: F401  (re-exported: the names users of the DDP solver need)
-    BACKENDS,
-    METHODS,
-    REGULARIZATIONS,
     STATUSES,
     BackwardPass,
     DDPOptions,

@@ -49,9 +49,9 @@ from typing import Any, Mapping
 import casadi as ca
 import numpy as np
 
+from ..choices import NLP_SOLVERS
 from ..codegen import CodegenOptions
 from .bounded import BoundExceeded, call_with_wall_bound
-from .common import NLP_SOLVERS
 from .result import SolverResult
 
 # Ipopt defaults of this package (anything here can be overridden by NLPOptions.ipopt_options).

@@ -34,21 +34,22 @@ def plan_facts(problem, result) -> dict:
             "arrives_s": {g: v["hand_passes_s"] for g, v in m["gaze_lead_s"].items()}}
 
 
-def check_scene(cfg: dict, n_starts: int, seed: int) -> dict:
-    """The search and the dense search on the scene of `cfg` (module docstring)."""
-    from ..pipeline import build, local_solver, search_plans
+def check_scene(cfg: dict, n_starts: int) -> dict:
+    """The search and the dense search on the scene of `cfg` (module docstring), the random starts
+    drawn with the config's seed."""
+    from ..pipeline import build, local_solver, run_settings, search_plans
     from ..search import Search, StartRunner, best_index, distinct_best, random_starts
 
-    problem, _ = build(cfg, echo=_quiet)
-    solve = local_solver(cfg, problem, None, 0, _quiet)
-    workers = cfg["search"]["workers"]
+    s = run_settings(cfg)
+    problem, _ = build(s, echo=_quiet)
+    solve = local_solver(s, problem, None, 0, _quiet)
     t0 = time.perf_counter()
-    ours = search_plans(cfg, problem, _quiet, _quiet)  # the config's search as eyehand-solve runs it
+    ours = search_plans(s, problem, _quiet, _quiet)  # the config's search as eyehand-solve runs it
     t_ours = time.perf_counter() - t0
     t0 = time.perf_counter()
-    with StartRunner(solve, workers) as runner:
-        search = Search(problem, cfg["search"], runner, echo=_quiet)
-        search.solve(random_starts(problem, cfg["search"], np.random.default_rng(seed), n_starts), report=False)
+    with StartRunner(solve, s.search.execution.workers) as runner:
+        search = Search(problem, s.search.options, runner, echo=_quiet)
+        search.solve(random_starts(problem, s.search.options, np.random.default_rng(s.seed), n_starts), report=False)
         n_converged = int(sum(r.converged for r in search.results))
         for i in distinct_best(search, REFINE_DENSE):
             search.refine_timing(i)

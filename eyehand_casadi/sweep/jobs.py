@@ -63,15 +63,14 @@ def compare_job(cfg: dict, options: dict, write_dir: Path) -> dict:
 
 
 def dense_job(cfg: dict, options: dict, write_dir: Path) -> dict:
-    from ..io import write_json_atomic, write_yaml_atomic
+    from ..runs import write_dense
     from .dense import check_scene, dense_fields
 
     starts = options.get("starts", 200)
     if not (isinstance(starts, int) and not isinstance(starts, bool) and 0 <= starts <= 100_000):
         raise ConfigError("options.starts: the job dense has one option, starts: an integer from 0 to 100000")
-    check = check_scene(cfg, starts, cfg["seed"])
-    write_yaml_atomic(write_dir / "config.yaml", cfg)
-    write_json_atomic(write_dir / "dense.json", check)
+    check = check_scene(cfg, starts)
+    write_dense(write_dir, cfg, check)
     return dense_fields(check)
 
 

@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import runs
 from ..config import ConfigError, load_config
 from ..io import atomic_write
 from ..model import layout
@@ -42,17 +43,16 @@ def sweep_runs(out: Path) -> list[tuple[str, dict, dict, dict]]:
 
     table = read_table(out)
     _check_complete(out, table)
-    runs = []
+    out_runs = []
     for _, row in table.iterrows():
         d = out / row["run"]
-        cfg = load_config(d / "config.yaml")
-        summary = json.loads((d / "summary.json").read_text())
-        with np.load(d / "solution.npz") as z:
-            arrays = {k: z[k] for k in z.files}
+        cfg = load_config(d / runs.CONFIG)
+        summary = runs.read_summary(d).data
+        arrays = runs.read_run_solution(d)
         summary.update(analyse(arrays))
         name = row["config"] if "config" in table.columns and isinstance(row["config"], str) else row["label"]
-        runs.append((name, cfg, summary, arrays))
-    return runs
+        out_runs.append((name, cfg, summary, arrays))
+    return out_runs
 
 
 def _check_complete(out: Path, table):
@@ -65,7 +65,7 @@ def _check_complete(out: Path, table):
 
 def expected_order(cfg: dict) -> list[str]:
     """The gate whose hand reaches it first on the straight-line guess, the other gate, the target."""
-    from ..config import scene
+    from ..pipeline.settings import scene
     from ..guesses import gate_midpoints, hand_paths
 
     sc = scene(cfg)
@@ -241,15 +241,15 @@ def scene_row(name: str, cfg: dict, summary: dict) -> dict:
 
 def scenes_report(out: Path) -> tuple[str, list[dict], list, dict]:
     """(markdown, csv rows, gallery entries, gallery options) of the scenes."""
-    runs = sweep_runs(out)
+    cells = sweep_runs(out)
     rows, entries = [], []
-    for name, cfg, summary, arrays in runs:
+    for name, cfg, summary, arrays in cells:
         row = scene_row(name, cfg, summary)
         rows.append(row)
         lf, ls = lead_text(row["lead_first_s"]), lead_text(row["lead_second_s"])
         title = f"{name.split('_', 1)[0]} {name.split('_', 1)[-1].replace('_', ' ')}\n{row['fixation_order']}  lead {lf}/{ls} ms"
         entries.append((title, arrays, summary))
-    cfg = runs[-1][1]
+    cfg = cells[-1][1]
     note = (f"{sum(r['order_as_expected'] for r in rows)} of {len(rows)} scenes fixate in the expected order, "
             f"{sum(r['fixations_between'] for r in rows)} of {len(rows)} between each gate's obstacles; "
             f"tau = {cfg['horizon']['tau']} s, N = {cfg['horizon']['N']}.")
@@ -339,13 +339,13 @@ def regime_row(name: str, cfg: dict, summary: dict, arrays: dict) -> dict:
 
 def regimes_report(out: Path) -> tuple[str, list[dict], list, dict]:
     """(markdown, csv rows, gallery entries, gallery options) of the regimes against their references."""
-    runs = sweep_runs(out)
-    rows = {name: regime_row(name, cfg, summary, arrays) for name, cfg, summary, arrays in runs}
+    cells = sweep_runs(out)
+    rows = {name: regime_row(name, cfg, summary, arrays) for name, cfg, summary, arrays in cells}
     missing = sorted({REGIMES[n][0] for n in rows if n in REGIMES} - set(rows))
     if missing:
         raise ConfigError(f"configs: the regimes' references {', '.join(missing)} are not cells of the sweep")
     table_rows, entries = [], []
-    for name, cfg, summary, arrays in runs:
+    for name, cfg, summary, arrays in cells:
         r = dict(rows[name])
         r["leads"] = f"{lead_text(r['lead_right_s'])}/{lead_text(r['lead_left_s'])}"
         r["speeds"] = f"{fmt(r['speed_ratio_right'], 2)}/{fmt(r['speed_ratio_left'], 2)}"
@@ -357,7 +357,7 @@ def regimes_report(out: Path) -> tuple[str, list[dict], list, dict]:
         table_rows.append(r)
         entries.append((f"{name}\n{r['fixation_order']}  pursuit {r['pursuit_fraction']:.2f}", arrays, summary))
     regimes = [r for r in table_rows if r["regime"] in REGIMES]
-    cfg = runs[-1][1]
+    cfg = cells[-1][1]
     note = (f"{sum(r['reproduced'] for r in regimes)} of {len(regimes)} regimes show what the paper describes "
             f"(rule in `our test`); tau = {cfg['horizon']['tau']} s, N = {cfg['horizon']['N']}.")
     csv_rows = [{k: v for k, v in r.items() if k not in ("leads", "speeds")} for r in table_rows]
@@ -373,7 +373,7 @@ def dense_report(out: Path) -> tuple[str, list[dict], list, dict]:
     _check_complete(out, table)
     rows = []
     for _, row in table.iterrows():
-        check = json.loads((out / row["run"] / "dense.json").read_text())
+        check = runs.read_json(out / row["run"] / runs.DENSE)
         rows.append(dict(check, scene=row["config"] if "config" in table.columns else row["label"]))
     csv_rows = [{"scene": r["scene"], "search_cost": r["search"]["cost"],
                  "dense_cost": None if r["dense"] is None else r["dense"]["cost"], "excess": r["excess"],
@@ -432,9 +432,9 @@ def correlated_row(name: str, summary: dict, arrays: dict) -> dict:
 def correlated_report(out: Path) -> Report:
     """The correlated cases (sweeps/correlated.yaml): the table (markdown, CSV and JSON, one row per
     cell, named by its config entry) and the xy plane of each case, `correlated_<case>.png`."""
-    runs = sweep_runs(out)
-    rows = [correlated_row(name, summary, arrays) for name, _, summary, arrays in runs]
-    figures = {f"correlated_{name}": (arrays, summary) for name, _, summary, arrays in runs}
+    cells = sweep_runs(out)
+    rows = [correlated_row(name, summary, arrays) for name, _, summary, arrays in cells]
+    figures = {f"correlated_{name}": (arrays, summary) for name, _, summary, arrays in cells}
     return Report(markdown_table(rows, CORRELATED_COLUMNS), rows, figures=figures, json_rows=rows)
 
 

@@ -1,0 +1,12 @@
+"""The choice lists of the config that name parts above the config's floor (solvers, executors,
+closed-loop policies): defined here once, on the lowest floor, so that the config's schema offers
+them without importing the solvers or the simulation, which import them from here."""
+from __future__ import annotations
+
+METHODS = ("ddp", "ilqr")                 # full second-order DDP | Gauss-Newton iLQR
+REGULARIZATIONS = ("quu", "vxx")          # Quu + mu I | V'xx + mu I
+BACKENDS = ("compiled", "numpy")          # the DDP iteration in generated C | the numpy reference
+NLP_SOLVERS = ("ipopt", "fatrop")         # multiple-shooting NLP solvers
+SOLVERS = METHODS + NLP_SOLVERS           # every local solver of the package
+EXECUTORS = ("local", "dask")             # where the search's starts and the trials run
+POLICIES = ("open_loop", "feedback", "replan")  # how a plan is executed in the closed loop

@@ -1,0 +1,147 @@
+"""eyehand-simulate's workflow, the closed loop: both plans (belief space, certainty equivalent;
+solved, or read from --from), the trials of each in the same sampled worlds, their outcomes and
+the paired comparison, then the files."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import NamedTuple
+
+from .. import config as config_mod
+from .. import runs
+from ..analysis.metrics import analyse
+from ..errors import ConfigError
+from ..problem import EyeHandProblem
+from ..simulation.outcomes import compare_planners
+from ..simulation.worlds import sample_worlds
+from .build import build
+from .context import log, open_run, warn
+from .plan import Plan, gaze_travel, solve_plan
+from .settings import RunSettings, check_simulate_config, problem_differences, simulate_record
+from .solve import plan_arrays
+from .trials import PLANNERS, PlannedPolicy, run_trials, trials_arrays, trials_executor
+
+PLAN_FILES = {"belief": runs.SOLUTION, "certainty_equivalent": runs.SOLUTION_CE}
+
+
+def check_from_dir(from_dir: str, cfg: dict) -> Path:
+    """The run directory of --from, checked before any work: it holds config.yaml and
+    solution.npz of a run solved for the same problem (settings.SAME_PROBLEM_SECTIONS) as `cfg`."""
+    d = Path(from_dir)
+    if not d.is_dir():
+        raise ConfigError(f"--from: {from_dir} is not a directory (expected a run directory of eyehand-solve)")
+    for name in runs.missing_files(d, (runs.SOLUTION, runs.CONFIG)):
+        raise ConfigError(f"--from: {from_dir} has no {name} (expected a run directory of eyehand-solve "
+                          "or eyehand-simulate)")
+    try:
+        theirs = config_mod.load_config(d / runs.CONFIG)
+    except ConfigError as e:
+        raise ConfigError(f"--from: {from_dir}/{runs.CONFIG} is not a valid config ({e})")
+    diff = problem_differences(cfg, theirs)
+    if diff:
+        raise ConfigError(f"--from: {from_dir} was solved for another config ({', '.join(diff[:4])}"
+                          f"{' ...' if len(diff) > 4 else ''} differ); pass the config it was solved with")
+    return d
+
+
+def plan_summary(plan: Plan, arrays: dict) -> dict:
+    """What simulation.json says of a plan solved here: cost, status, start, fixation order, the
+    gaze's travel, and over the search's converged starts how many there were and their cost range
+    (for the certainty-equivalent planner: whether every start found the same still-eye plan)."""
+    out = {"source": "solved", "cost": plan.result.cost, "status": plan.result.status,
+           "converged": plan.result.converged, "best_start": plan.start.name,
+           "fixation_order": analyse(arrays)["fixation_order"], "gaze_travel": gaze_travel(arrays)}
+    if plan.search is not None:
+        costs = [r.cost for r in plan.search.results if r.converged]
+        plains = [r.cost for r, s in zip(plan.search.results, plan.search.starts) if s.stage == "plain"]
+        out.update(starts=len(plan.search.results), starts_converged=len(costs),
+                   converged_cost_range=[min(costs), max(costs)] if costs else None,
+                   plain_start_cost=plains[0] if plains else None)
+    return out
+
+
+def _read_policy(s: RunSettings, problem: EyeHandProblem, path: Path, which: str, echo) -> PlannedPolicy:
+    arrays = runs.read_plan(path, problem.N, problem.ocp.nx, problem.ocp.nu, s.simulate.policy != "open_loop")
+    echo(f"plan ({which.replace('_', ' ')}): read from {path}")
+    return PlannedPolicy(problem, arrays, {"source": str(path), "gaze_travel": gaze_travel(arrays)})
+
+
+def plan_policy(s: RunSettings, which: str, from_dir: Path | None, echo=log, warn=warn) -> PlannedPolicy:
+    """One planner's problem and plan: read from --from when it holds this planner's solution
+    (eyehand-solve writes the belief plan, eyehand-simulate both), else solved by solve_plan."""
+    ce = which == "certainty_equivalent"
+    problem, info = build(s, echo, warn, certainty_equivalent=ce)
+    if from_dir is not None and (from_dir / PLAN_FILES[which]).is_file():
+        return _read_policy(s, problem, from_dir / PLAN_FILES[which], which, echo)
+    echo(f"plan ({which.replace('_', ' ')}): solving" + (" (costs at the means; belief terms dropped)" if ce else ""))
+    plan = solve_plan(s, problem, echo, warn)
+    arrays = plan_arrays(s, problem, plan.result)
+    summary = plan_summary(plan, arrays)
+    echo(f"plan ({which.replace('_', ' ')}): {summary['status']}, cost {summary['cost']:.6g}, fixation order "
+         f"{' -> '.join(summary['fixation_order']) or 'none'}, gaze travel {summary['gaze_travel']:.3g}")
+    return PlannedPolicy(problem, arrays, summary)
+
+
+def simulate_figures(out_dir: Path, s: RunSettings, batches: dict, outcomes: dict, report: dict) -> list[str]:
+    """figure2.png (the model's figure 2, one panel per planner) and outcomes.png."""
+    from ..analysis.trial_plots import plot_figure2, plot_outcomes
+
+    formats = s.output.formats
+    panels = []
+    for which, batch in batches.items():
+        rows = outcomes[which].arrays("x")
+        agg = report["planners"][which]
+        panels.append({"title": f"{which.replace('_', ' ')} plan, {s.simulate.policy}: {agg['trials']} trials\n"
+                                f"success {agg['success']['p']:.3f}, collision {agg['collision']['p']:.3f}",
+                       "states": batch.true_states, "fixation_xy": rows["x_fixation_xy"],
+                       "fixation_label": rows["x_fixation_label"]})
+    written, _ = plot_figure2(panels, s.obstacle_size, out_dir / "figure2.png", formats=formats)
+    more, _ = plot_outcomes(report["planners"], report["paired"], out_dir / "outcomes.png", formats=formats)
+    return written + more
+
+
+class SimulateOutput(NamedTuple):
+    report: dict  # simulation.json's content
+    out_dir: Path
+    converged: bool  # both plans converged (or were read from --from)
+
+
+def _say_failure(planners: dict, paired: dict, echo):
+    f = paired["failure"]
+    echo(f"failure (collision or a gate missed): belief {planners['belief']['failure']['p']:.3f}, certainty "
+         f"equivalent {planners['certainty_equivalent']['failure']['p']:.3f}; difference {f['difference']:+.3f} "
+         f"[{f['difference_ci95'][0]:+.3f}, {f['difference_ci95'][1]:+.3f}], McNemar exact p = "
+         f"{f['mcnemar']['p_two_sided']:.3g} (discordant {f['mcnemar']['b']} / {f['mcnemar']['c']})")
+
+
+def run_simulate(cfg: dict, config_path: str | None, from_dir: str | None = None, echo=log,
+                 write_dir: Path | None = None) -> SimulateOutput:
+    """The closed loop: both plans (belief space, certainty equivalent; solved, or read from
+    `from_dir`), the trials of each in the same sampled worlds (simulation.engine), their outcomes
+    and the paired comparison (simulation.outcomes), then the files: config.yaml, solution.npz and
+    solution_ce.npz (the plans, so that the directory serves as --from again), simulation.json,
+    trials.npz, figure2.png, outcomes.png.  `cfg` itself is not changed."""
+    check_simulate_config(cfg)
+    run = open_run(cfg, config_path, echo, write_dir, "-simulate")
+    s, echo, sim = run.settings, run.echo, run.settings.simulate
+    source = check_from_dir(from_dir, s.config) if from_dir is not None else None
+    echo(f"eyehand-simulate: belief {s.belief}, N = {s.N}, tau = {s.tau} s; "
+         f"{sim.trials} trials per planner, policy {sim.policy}, seed {s.seed}")
+    with trials_executor(s) as executor:
+        planned = {which: plan_policy(s, which, source, echo, run.warn) for which in PLANNERS}
+        worlds = sample_worlds(planned["belief"].problem, sim.trials, s.seed, sim.world)
+        batches, outcomes, planners = {}, {}, {}
+        for which in PLANNERS:
+            batches[which], outcomes[which], planners[which] = run_trials(s, planned[which], worlds, which,
+                                                                          executor, echo)
+    report = {"settings": simulate_record(s, source), "plans": {which: planned[which].summary for which in PLANNERS},
+              "planners": planners, "paired": compare_planners(outcomes["belief"], outcomes["certainty_equivalent"])}
+    report["paired"]["first"], report["paired"]["second"] = PLANNERS
+    if s.output.figures:
+        report["figures"] = [str(run.out_dir / Path(p).name)
+                             for p in simulate_figures(run.write_dir, s, batches, outcomes, report)]
+    plans = {PLAN_FILES[which]: planned[which].arrays for which in PLANNERS}
+    runs.write_simulate(run.write_dir, s.config, plans, trials_arrays(planned["belief"].problem, worlds, batches, outcomes),
+                        report)
+    _say_failure(planners, report["paired"], echo)
+    converged = all(p.summary.get("converged", True) for p in planned.values())
+    return SimulateOutput(report, run.out_dir, converged)

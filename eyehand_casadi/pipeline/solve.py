@@ -1,0 +1,117 @@
+"""eyehand-solve's workflow: build -> solve_plan -> summarise -> figures -> the run's files."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import runs
+from ..analysis.metrics import analyse
+from ..codegen import BuildInfo
+from ..problem import EyeHandProblem
+from ..solvers.result import SolverResult
+from .build import build
+from .context import log, open_run
+from .plan import Plan, near_optimal, solution_arrays, solve_plan
+from .settings import OutputSettings, RunSettings
+
+SUMMARY_METRICS = ("fixations", "fixation_order", "gaze_lead_s", "gates_passed", "terminal_error",
+                   "min_obstacle_distance", "max_hand_step", "saccades", "pursuit_fraction",
+                   "hand_speed_between_obstacles")
+
+
+@dataclass
+class RunOutput:
+    """A finished solve: its problem, result, summary.json's content, directory and arrays."""
+
+    problem: EyeHandProblem
+    result: SolverResult
+    summary: dict
+    out_dir: Path
+    arrays: dict | None = None
+
+
+def base_summary(s: RunSettings, result: SolverResult, info: BuildInfo) -> dict:
+    return {
+        "status": result.status,
+        "solver": result.solver,
+        "cost": result.cost,
+        "iterations": result.iterations,
+        "solve_time_s": result.wall_time_s,
+        "build_time_s": info.build_time_s,
+        "model_time_s": info.model_time_s,
+        "codegen_cached": info.cached,
+        "codegen": info.as_dict(),
+        "belief": s.belief,
+        "N": s.N,
+        "tau": s.tau,
+        "horizon_s": s.horizon_s,
+        "seed": s.seed,
+    }
+
+
+def plan_arrays(s: RunSettings, problem: EyeHandProblem, result: SolverResult) -> dict:
+    """solution.npz's arrays of a plan solved here, with the drawn side of an obstacle's square."""
+    arrays = solution_arrays(problem, result)
+    arrays["obstacle_size"] = np.float64(2 * s.obstacle_size)
+    return arrays
+
+
+def summarise(s: RunSettings, problem: EyeHandProblem, plan: Plan, info: BuildInfo, arrays: dict) -> tuple[dict, dict]:
+    """summary.json's content (without the figures) and the metrics of the solution."""
+    summary = base_summary(s, plan.result, info)
+    summary.update(plan.extra)
+    metrics = analyse(arrays)
+    for key in SUMMARY_METRICS:
+        summary[key] = metrics.get(key)
+    if plan.search is not None:
+        summary["near_optimal"] = near_optimal(problem, plan.search)
+    return summary, metrics
+
+
+def write_figures(out_dir: Path, output: OutputSettings, arrays: dict, metrics: dict, result: SolverResult) -> list[str]:
+    """plane, time, uncertainty and convergence figures (and the animation when output.animate)."""
+    from ..analysis import plots
+
+    written = []
+    for fn, name in ((plots.plot_plane, "plane"), (plots.plot_time, "time"), (plots.plot_uncertainty, "uncertainty")):
+        paths, _ = fn(arrays, metrics, out_dir / f"{name}.png", formats=output.formats)
+        written += [str(p) for p in paths]
+    grad = [e.get("grad") for e in result.info.get("log", []) if e.get("accepted")] or None
+    paths, _ = plots.plot_convergence(result.cost_history, grad, out_dir / "convergence.png", formats=output.formats)
+    written += [str(p) for p in paths]
+    if output.animate:
+        from ..analysis.animation import animate
+
+        path, _ = animate(arrays, out_dir / f"movie.{output.animation_format}")
+        written.append(str(path))
+    return written
+
+
+def _report(summary: dict, result: SolverResult, echo):
+    echo(f"status {result.status}, cost {result.cost:.6g}, {result.iterations} iterations, "
+         f"{result.wall_time_s:.2f} s; fixation order: {' -> '.join(summary['fixation_order'] or [])}")
+    if "near_optimal" in summary:
+        near = summary["near_optimal"]
+        echo(f"near-optimal (within {100 * near['within']:.0f}%): {len(near['plans'])} plans; leads "
+             + ", ".join(f"{g} {b[0]:.2f}-{b[1]:.2f} s" for g, b in near["lead_range_s"].items() if b))
+
+
+def run_solve(cfg: dict, config_path: str | None, echo=log, write_dir: Path | None = None) -> RunOutput:
+    """build -> solve_plan -> summarise -> figures -> runs.write_solve, into cfg's output.dir (a
+    fresh runs/ directory when null); `cfg` itself is not changed.  The files go to `write_dir`
+    when given (eyehand_casadi.api passes a staging directory that it publishes as a whole)."""
+    run = open_run(cfg, config_path, echo, write_dir)
+    s, echo = run.settings, run.echo
+    echo(f"eyehand-solve: belief {s.belief}, N = {s.N}, tau = {s.tau} s, solver {s.solver}")
+    problem, info = build(s, echo, run.warn)
+    plan = solve_plan(s, problem, echo, run.warn)
+    arrays = plan_arrays(s, problem, plan.result)
+    summary, metrics = summarise(s, problem, plan, info, arrays)
+    if s.output.figures:
+        summary["figures"] = [str(run.out_dir / Path(p).name)
+                              for p in write_figures(run.write_dir, s.output, arrays, metrics, plan.result)]
+    runs.write_solve(run.write_dir, s.config, arrays, summary)
+    _report(summary, plan.result, echo)
+    return RunOutput(problem, plan.result, summary, run.out_dir, arrays)
