@@ -210,7 +210,7 @@ def _sweep_report_main(argv) -> int:
     args = ap.parse_args(argv)
 
     def body():
-        from .sweep.report import write_report
+        from .sweep.reporting import write_report
 
         for line in write_report(args.dir, docs=args.docs, readme=args.readme):
             print(line)
@@ -244,12 +244,12 @@ def sweep_main(argv=None) -> int:
         from pathlib import Path
 
         from .config import parse_override
-        from .sweep import JOBS, expand, read_spec
+        from .sweep import expand, read_spec
         from .sweep.runner import check_out, sweep_client, run_sweep
 
         if args.workers is not None and (args.workers < 1 or args.scheduler):
             raise ConfigError("--workers: expected an integer >= 1, and no --scheduler (the cluster has its workers)")
-        spec = read_spec(args.spec, tuple(JOBS))
+        spec = read_spec(args.spec)
         spec = dataclasses.replace(spec, overrides=spec.overrides + [parse_override(t) for t in args.set])
         cells = expand(spec)
         out = Path(args.out) if args.out else Path("runs") / Path(args.spec).stem

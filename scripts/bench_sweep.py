@@ -28,7 +28,7 @@ from pathlib import Path
 
 from eyehand_casadi.pipeline.settings import run_settings
 from eyehand_casadi.executors import LocalExecutor
-from eyehand_casadi.sweep import JOBS, expand, parse_spec, run_cell, run_sweep
+from eyehand_casadi.sweep import expand, parse_spec, run_cell, run_sweep
 
 CHEAP = ["horizon.tau=0.075", "horizon.N=40", "search.lead_times_s=[1.0, 0.7]", "search.target_delays_s=[-0.15, 0.0]",
          "search.routes=[[through, through], [straight, straight]]", "search.refine_plans=1",
@@ -126,7 +126,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=1, help="alternate local and dask runs this many times")
     ap.add_argument("--trials", type=int, default=0, help="also this many closed-loop trials, local and on dask")
     args = ap.parse_args(argv)
-    cells = expand(parse_spec(spec(args.overrides), None, tuple(JOBS)))
+    cells = expand(parse_spec(spec(args.overrides)))
     print(f"{len(cells)} cells, {args.workers} workers; warm-up cell (compiles the libraries once) ...", flush=True)
     t0 = time.perf_counter()
     run_cell(cells[0])

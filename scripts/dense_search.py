@@ -8,7 +8,7 @@ Writes a sweep spec like sweeps/dense.yaml for the scenes asked for (`--config` 
 `--shipped`: the 12 scenes configs/scenes/NN_*.yaml, `--random K`: scenes of
 `eyehand_casadi.scenes.random_scenes(S, K)`; default --shipped), runs it with
 `eyehand-sweep SPEC --out DIR --resume` and writes its report (`eyehand-sweep report DIR`:
-dense.md, dense.csv; eyehand_casadi/sweep/dense.py says what is checked).  Exit 0 when every
+dense.md, dense.csv; studies/dense.py says what is checked).  Exit 0 when every
 scene passes.
 """
 import argparse

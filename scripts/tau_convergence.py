@@ -8,7 +8,7 @@ Writes a spec like sweeps/tau.yaml (job solve on the config, horizon.tau and hor
 N = round(horizon / tau) for the config's horizon N * tau, 3 s by default), runs it with
 `eyehand-sweep SPEC --out DIR --resume` and writes its report (`eyehand-sweep report DIR [--docs]`:
 tau.md, tau.csv; per tau the cost, fixation order, gaze leads and saccades, then the criteria of
-eyehand_casadi/sweep/report.py tau_criteria: successive cost differences shrink >= 1.8x per
+studies/tau.py tau_criteria: successive cost differences shrink >= 1.8x per
 halving, the same fixation order at every tau, the leads at the two finest taus within 0.03 s).
 --json: the rows and the criteria.  Exit 0 when all three hold, 1 when not, 2 on bad input.
 """
@@ -18,7 +18,7 @@ from pathlib import Path
 
 from eyehand_casadi.config import ConfigError, load_config
 from eyehand_casadi.io import write_json_atomic
-from eyehand_casadi.sweep.report import tau_criteria, tau_rows
+from studies.tau import tau_criteria, tau_rows
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from sweep_wrapper import ROOT, run_spec  # noqa: E402

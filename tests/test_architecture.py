@@ -19,7 +19,8 @@ import yaml
 import eyehand_casadi
 
 PACKAGE_DIR = Path(eyehand_casadi.__file__).resolve().parent
-MAX_FUNCTION_LINES = 100
+MAX_FUNCTION_LINES = 60   # a screenful
+MAX_MODULE_LINES = 400    # a few hundred lines
 # Calls that change a dict, list or set in place.
 MUTATORS = {"append", "extend", "insert", "update", "setdefault", "pop", "popitem", "clear", "add", "discard",
             "remove", "sort", "reverse", "__setitem__", "__delitem__"}
@@ -299,6 +300,9 @@ FLOORS = {
 FORBIDDEN = {"solvers": {"model", "problem", "guesses", "ocp", "search", "config", "runs"},
              "config": {"simulation", "search", "executors", "pipeline"},
              "runs": {"config", "pipeline"}}
+# Modules held to a lower floor than their room: the config's schema and checks know only the
+# lowest floors (choice lists, the model's names, the guesses' tokens), nothing of the solvers.
+MODULE_FLOORS = {"eyehand_casadi.config.schema": 3, "eyehand_casadi.config.fields": 4}
 
 
 def _room(module: str) -> str:
@@ -318,20 +322,25 @@ def test_rooms_import_only_the_floors_below():
             other = _room(target)
             if other == room:
                 continue
-            if FLOORS[other] >= FLOORS[room] or other in FORBIDDEN.get(room, ()):
-                wrong.append(f"{name} (floor {FLOORS[room]}) imports {target} (floor {FLOORS[other]})")
+            floor = MODULE_FLOORS.get(name, FLOORS[room])
+            if FLOORS[other] >= floor or other in FORBIDDEN.get(room, ()):
+                wrong.append(f"{name} (floor {floor}) imports {target} (floor {FLOORS[other]})")
     assert wrong == []
+
+
+def test_no_module_is_longer_than_a_few_hundred_lines():
+    long = [f"{name}: {len(path.read_text().splitlines())} lines" for name, path in MODULES.items()
+            if len(path.read_text().splitlines()) > MAX_MODULE_LINES]
+    assert long == []
 
 
 # ------------------------------------------------------------------------------------------------
 # Measured limits
 # ------------------------------------------------------------------------------------------------
-MAX_MODULE_LINES = 400
 CONFIG_SECTIONS = ("seed", "horizon", "belief", "model", "cost", "scene", "prior", "solver", "nlp", "compare",
                    "search", "simulate", "world", "codegen", "output")
-# Where a config mapping is read: its own module (schema, loading) and the typed border.
-CONFIG_READERS = {"eyehand_casadi.config", "eyehand_casadi.pipeline.settings",
-                  "eyehand_casadi.sweep.report"}  # the studies' reports, until they leave the package
+# Where a config mapping is read: its own package (schema, loading) and the typed border.
+CONFIG_READERS = ("eyehand_casadi.config", "eyehand_casadi.pipeline.settings")
 
 
 def _config_reads(tree: ast.Module) -> list[int]:
@@ -343,7 +352,7 @@ def _config_reads(tree: ast.Module) -> list[int]:
 
 
 def test_the_config_mapping_is_read_in_one_module():
-    reads = [f"{name}:{line}" for name, tree in TREES.items() if name not in CONFIG_READERS
+    reads = [f"{name}:{line}" for name, tree in TREES.items() if not name.startswith(CONFIG_READERS)
              for line in _config_reads(tree)]
     assert reads == []
     assert _config_reads(TREES["eyehand_casadi.pipeline.settings"])  # the check sees reads
@@ -357,3 +366,18 @@ def test_solution_npz_is_read_in_one_function():
              for node in ast.walk(func) if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
              and node.func.attr == "load" and isinstance(node.func.value, ast.Name) and node.func.value.id == "np"]
     assert loads == [("eyehand_casadi.runs", "read_solution")]
+
+
+def test_the_library_does_not_import_the_studies():
+    """The studies (the top-level `studies` package: the paper's reports and the dense job) sit above
+    the library; the sweep engine knows them only through its registry (sweep/registry.py)."""
+    importers = [name for name, tree in TREES.items() for node in ast.walk(tree)
+                 if isinstance(node, (ast.Import, ast.ImportFrom))
+                 and any((a.name if isinstance(node, ast.Import) else node.module or "").split(".")[0] == "studies"
+                         for a in node.names)]
+    assert importers == []
+    from eyehand_casadi.sweep import registry
+
+    known = registry()
+    assert {"solve", "compare", "simulate"} <= set(known.jobs)  # the library's own jobs
+    assert set(known.tables) <= set(known.reports)

@@ -14,7 +14,7 @@ import yaml
 from eyehand_casadi.pipeline.settings import run_settings, search_options
 from eyehand_casadi.cli import sweep_main
 from eyehand_casadi.executors import DaskExecutor, LocalExecutor
-from eyehand_casadi.sweep import JOBS, expand, parse_spec, run_cell, run_sweep
+from eyehand_casadi.sweep import expand, parse_spec, run_cell, run_sweep
 from eyehand_casadi.sweep.table import read_table
 
 CHEAP = ["horizon.tau=0.075", "horizon.N=40", "search.enabled=false"]
@@ -41,7 +41,7 @@ def client(cheap):
 
 
 def cells_of(raw: dict):
-    return expand(parse_spec(raw, None, tuple(JOBS)))
+    return expand(parse_spec(raw))
 
 
 def grid(cheap, targets=((0.5, 0.9), (0.45, 0.92)), iterations=(4, 300)):
@@ -223,7 +223,7 @@ def test_an_earlier_sweep_is_not_overwritten_without_resume(tmp_path, capsys):
 def test_the_scenes_report_has_a_row_per_cell_and_refuses_an_incomplete_sweep(client, cheap, tmp_path, capsys):
     from pathlib import Path
 
-    from eyehand_casadi.sweep.report import write_report
+    from eyehand_casadi.sweep.reporting import write_report
 
     scenes = Path(__file__).resolve().parent.parent / "configs" / "scenes"
     raw = {"job": "solve", "set": cheap, "report": "scenes",
@@ -262,7 +262,7 @@ def test_the_correlated_report_s_rows_are_what_its_cells_files_say(client, cheap
 
     from eyehand_casadi.config import load_config
     from eyehand_casadi.model import layout
-    from eyehand_casadi.sweep.report import write_report
+    from eyehand_casadi.sweep.reporting import write_report
 
     wide = ["scene.gates.left=[[0.39, 0.7], [0.49, 0.7]]", "scene.gates.right=[[0.60, 0.4], [0.70, 0.4]]"]
     search = ["search.enabled=true", "search.lead_times_s=[1.0]", "search.target_delays_s=[0.0]",

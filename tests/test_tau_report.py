@@ -1,4 +1,4 @@
-"""The tau report (sweeps/tau.yaml, eyehand_casadi/sweep/report.py): scripts/tau_convergence.py on
+"""The tau report (sweeps/tau.yaml, studies/tau.py): scripts/tau_convergence.py on
 three time steps (3 s at tau 0.04 / 0.02 / 0.01, test_tau.py's libraries, a search of one schedule),
 its criteria against the cells' summary.json, the README block written twice, and the three
 criteria on hand-made rows."""
@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from eyehand_casadi.sweep.report import TAU_LEAD_TOL, TAU_RATIO, tau_criteria, tau_rows, write_report
+from eyehand_casadi.sweep.reporting import write_report
+from studies.tau import TAU_LEAD_TOL, TAU_RATIO, tau_criteria, tau_rows
 from eyehand_casadi.sweep.table import read_table
 
 ROOT = Path(__file__).resolve().parents[1]

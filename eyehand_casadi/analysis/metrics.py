@@ -263,6 +263,34 @@ def hand_speed_between_obstacles(t: np.ndarray, mean: np.ndarray, crossings: dic
     return out
 
 
+def fovea_radius_of(solution) -> float:
+    """solution["fovea_radius"] if it has one, else DEFAULT_FOVEA_RADIUS (eta of eq. 6)."""
+    fr = solution.get("fovea_radius") if hasattr(solution, "get") else None
+    return float(np.asarray(fr)) if fr is not None else DEFAULT_FOVEA_RADIUS
+
+
+def _parameters(**settings) -> dict[str, float]:
+    """The settings an analysis used, as floats (in the order given)."""
+    return {k: float(v) for k, v in settings.items()}
+
+
+def _labelled(fix, points: dict) -> list[dict]:
+    """The fixations as JSON-friendly dicts, each labelled with its nearest scene point."""
+    out = []
+    for f in fix:
+        label, dist = label_point((f.x, f.y), points)
+        out.append({"start_s": f.start_s, "end_s": f.end_s, "duration_s": f.duration_s,
+                    "x": f.x, "y": f.y, "label": label, "distance": dist,
+                    "start_index": f.start_index, "end_index": f.end_index})
+    return out
+
+
+def terminal_error(mean: np.ndarray) -> dict[str, float]:
+    """{hand1, hand2} -> the distance of the hand's mean from the target's mean at the end."""
+    target_end = mean[-1, layout.TARGET : layout.TARGET + 2]
+    return {h: float(np.linalg.norm(mean[-1, HAND_INDEX[h] : HAND_INDEX[h] + 2] - target_end)) for h in HANDS}
+
+
 def analyse(
     solution,
     gate_width: float | None = None,
@@ -298,27 +326,13 @@ def analyse(
     """
     arr = as_arrays(solution)
     t, mean = arr["t"], arr["mean"]
-    if fovea_radius is None:
-        fr = solution.get("fovea_radius") if hasattr(solution, "get") else None
-        fovea_radius = float(np.asarray(fr)) if fr is not None else DEFAULT_FOVEA_RADIUS
-    if pursuit_radius is None:
-        pursuit_radius = 2.0 * fovea_radius
-
+    fovea_radius = fovea_radius_of(solution) if fovea_radius is None else fovea_radius
+    pursuit_radius = 2.0 * fovea_radius if pursuit_radius is None else pursuit_radius
     points = scene_points(mean)
     fix, sac = detect_fixations(t, _xy(mean, layout.GAZE), velocity_threshold, min_duration)
-    fixations = []
-    for f in fix:
-        label, dist = label_point((f.x, f.y), points)
-        fixations.append({"start_s": f.start_s, "end_s": f.end_s, "duration_s": f.duration_s,
-                          "x": f.x, "y": f.y, "label": label, "distance": dist,
-                          "start_index": f.start_index, "end_index": f.end_index})
-
+    fixations = _labelled(fix, points)
     crossings = gate_crossings(t, mean)
-    target_end = mean[-1, layout.TARGET : layout.TARGET + 2]
-    terminal = {h: float(np.linalg.norm(mean[-1, HAND_INDEX[h] : HAND_INDEX[h] + 2] - target_end))
-                for h in HANDS}
     purs = pursuit(t, mean, velocity_threshold, pursuit_radius)
-
     return {
         "fixations": fixations,
         "fixation_order": merge_consecutive(f["label"] for f in fixations),
@@ -327,17 +341,13 @@ def analyse(
         "gaze_lead_s": gaze_leads(fixations, crossings),
         "gate_crossings": crossings,
         "gates_passed": {name: crossings[name]["passed"] for name in GATE_NAMES},
-        "terminal_error": terminal,
+        "terminal_error": terminal_error(mean),
         "min_obstacle_distance": min_obstacle_distance(t, mean),
         "max_hand_step": max_hand_step(mean, gate_width),
         "pursuit_fraction": purs["fraction"],
         "pursuit": purs,
-        "hand_speed_between_obstacles": hand_speed_between_obstacles(t, mean, crossings,
-                                                                     speed_window_s),
-        "scene": {"points": {k: [float(v[0]), float(v[1])] for k, v in points.items()},
-                  "gate_widths": gate_widths(mean)},
-        "parameters": {"velocity_threshold": float(velocity_threshold),
-                       "min_duration": float(min_duration), "fovea_radius": float(fovea_radius),
-                       "pursuit_radius": float(pursuit_radius),
-                       "speed_window_s": float(speed_window_s)},
+        "hand_speed_between_obstacles": hand_speed_between_obstacles(t, mean, crossings, speed_window_s),
+        "scene": {"points": {k: [float(v[0]), float(v[1])] for k, v in points.items()}, "gate_widths": gate_widths(mean)},
+        "parameters": _parameters(velocity_threshold=velocity_threshold, min_duration=min_duration,
+                                  fovea_radius=fovea_radius, pursuit_radius=pursuit_radius, speed_window_s=speed_window_s),
     }

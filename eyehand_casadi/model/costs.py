@@ -96,8 +96,8 @@ def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_
 
     with s_j^2 = e^T Cov(s_h - s_bj) e + obstacle_variance (the hand-obstacle uncertainty along the
     gate, from the belief, plus the obstacle's size as a variance, which keeps the cost smooth when
-    both are certain) and s_n^2 the same across the gate (against the nearer obstacle's covariance,
-    averaged).  The crossing masses of a path telescope: they sum to P(the hand ends beyond the
+    both are certain) and, across the gate, the two obstacles' covariances averaged:
+    s_n^2 = (n^T Cov(s_h - s_b1) n + n^T Cov(s_h - s_b2) n) / 2 + obstacle_variance.  The crossing masses of a path telescope: they sum to P(the hand ends beyond the
     line) - P(it starts beyond), i.e. 1 for a hand that moves from below the gate to above it, so
     the total is w_gate times the probability, under the belief, that the crossing happens outside
     the two obstacles: 0 for a hand passing between two well-seen obstacles, about 0.5 for one

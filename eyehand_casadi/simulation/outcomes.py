@@ -48,7 +48,7 @@ from ..analysis.metrics import GATE_NAMES, gaze_leads, label_point, merge_consec
 from ..model import layout
 from ..model.costs import running_cost, terminal_cost
 from ..problem import EyeHandProblem
-from .engine import nees_band
+from .plans import nees_band
 
 CONFIDENCE = 0.95
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)

@@ -71,7 +71,7 @@ class DDPOptions:
     # after a failed factorisation or line search (from 0 straight to lambda_min).
     lambda_init: float = 0.0
     dlambda_init: float = 1.0
-    # Tassa's two-level schedule (`ddp.LambdaSchedule`):
+    # Tassa's two-level schedule (`ddp_loop.LambdaSchedule`):
     #   increase: dlambda = max(dlambda * factor, factor); lambda = max(lambda * dlambda, lambda_min)
     #   decrease: dlambda = min(dlambda / factor, 1 / factor); lambda = lambda * dlambda, or 0 if
     #             lambda <= lambda_min.
@@ -187,6 +187,30 @@ def value_update(Qx, Qu, Qxx, Quu, Qux, k_i, K_i):
     return Vx, 0.5 * (V + V.T), (k_i @ Qu, 0.5 * (k_i @ Quu_k))
 
 
+def _check_sweep(method: str, regularization: str, lagrangian_hessian):
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if regularization not in REGULARIZATIONS:
+        raise ValueError(f"regularization must be one of {REGULARIZATIONS}, got {regularization!r}")
+    if method == "ddp" and lagrangian_hessian is None:
+        raise ValueError("method='ddp' needs lagrangian_hessian(k, lam)")
+
+
+def _sweep_arrays(N: int, nx: int, nu: int, Vx_N, Vxx_N, return_q: bool) -> tuple:
+    """The sweep's outputs, zero, with the terminal V_x and (symmetrised) V_xx in place; the Q's
+    arrays when `return_q`, else None."""
+    k, K = np.zeros((N, nu)), np.zeros((N, nu, nx))
+    Vx, Vxx = np.zeros((N + 1, nx)), np.zeros((N + 1, nx, nx))
+    Vx[N] = np.asarray(Vx_N, float).reshape(nx)
+    Vxx_N = np.asarray(Vxx_N, float).reshape(nx, nx)
+    Vxx[N] = 0.5 * (Vxx_N + Vxx_N.T)
+    Q = None
+    if return_q:
+        Q = {"Qx": np.zeros((N, nx)), "Qu": np.zeros((N, nu)), "Qxx": np.zeros((N, nx, nx)),
+             "Quu": np.zeros((N, nu, nu)), "Qux": np.zeros((N, nu, nx))}
+    return k, K, Vx, Vxx, Q
+
+
 def backward_pass(
     derivs: dict,
     Vx_N: np.ndarray,
@@ -216,57 +240,36 @@ def backward_pass(
 
     Never raises on a non-positive-definite Quu: returns ok=False and the failing stage.
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if regularization not in REGULARIZATIONS:
-        raise ValueError(f"regularization must be one of {REGULARIZATIONS}, got {regularization!r}")
-    if method == "ddp" and lagrangian_hessian is None:
-        raise ValueError("method='ddp' needs lagrangian_hessian(k, lam)")
+    _check_sweep(method, regularization, lagrangian_hessian)
     f_x, f_u = derivs["f_x"], derivs["f_u"]
     N, nx, nu = f_u.shape
     F = np.concatenate([f_x, f_u], axis=2)
     l_z = np.concatenate([derivs["l_x"], derivs["l_u"]], axis=1)
-    k, K = np.zeros((N, nu)), np.zeros((N, nu, nx))
-    Vx, Vxx = np.zeros((N + 1, nx)), np.zeros((N + 1, nx, nx))
-    Vx[N] = np.asarray(Vx_N, float).reshape(nx)
-    Vxx_N = np.asarray(Vxx_N, float).reshape(nx, nx)
-    Vxx[N] = 0.5 * (Vxx_N + Vxx_N.T)
-    dV = np.zeros(2)
-    Q = None
-    if return_q:
-        Q = {"Qx": np.zeros((N, nx)), "Qu": np.zeros((N, nu)), "Qxx": np.zeros((N, nx, nx)),
-             "Quu": np.zeros((N, nu, nu)), "Qux": np.zeros((N, nu, nx))}
+    k, K, Vx, Vxx, Q = _sweep_arrays(N, nx, nu, Vx_N, Vxx_N, return_q)
+    dV, mu, ok, failed_stage = np.zeros(2), float(mu), True, None
     min_eig = math.inf if compute_min_eig else None
-    mu = float(mu)
-    ok, failed_stage = True, None
     for i in range(N - 1, -1, -1):
-        if method == "ilqr":
-            h_blocks = (derivs["l_xx"][i], derivs["l_uu"][i], derivs["l_ux"][i])
-        else:
-            h_blocks = lagrangian_hessian(i, Vx[i + 1])
+        h_blocks = ((derivs["l_xx"][i], derivs["l_uu"][i], derivs["l_ux"][i]) if method == "ilqr"
+                    else lagrangian_hessian(i, Vx[i + 1]))
         Qx, Qu, Qxx, Quu, Qux = q_terms(F[i], l_z[i], h_blocks, Vx[i + 1], Vxx[i + 1], nx)
         if return_q:
             Q["Qx"][i], Q["Qu"][i], Q["Qxx"][i], Q["Quu"][i], Q["Qux"][i] = Qx, Qu, 0.5 * (Qxx + Qxx.T), Quu, Qux
         Quu_r, Qux_r = regularized(Quu, Qux, mu, regularization, f_x[i], f_u[i])
         # NaN/Inf: Cholesky fails on a NaN pivot; anything else non-finite is caught by the final
         # check.  The eigenvalue and least-squares paths need finite input.
-        finite = True
-        if compute_min_eig or allow_indefinite:
-            finite = math.isfinite(float(Quu_r.sum() + Qu.sum() + Qux_r.sum() + Qxx.sum()))
-            if compute_min_eig:
-                min_eig = min(min_eig, float(np.linalg.eigvalsh(Quu_r)[0])) if finite else -math.inf
+        finite = not (compute_min_eig or allow_indefinite) or math.isfinite(
+            float(Quu_r.sum() + Qu.sum() + Qux_r.sum() + Qxx.sum()))
+        if compute_min_eig:
+            min_eig = min(min_eig, float(np.linalg.eigvalsh(Quu_r)[0])) if finite else -math.inf
         solved = gains(Quu_r, Qu, Qux_r, allow_indefinite and finite)
         if solved is None or not solved[2]:
-            ok = False
-            failed_stage = i if failed_stage is None else failed_stage
+            ok, failed_stage = False, (i if failed_stage is None else failed_stage)
             if solved is None:
                 return BackwardPass(k, K, Vx, Vxx, dV, False, min_eig, i, Q)
         k[i], K[i] = solved[0], solved[1]
         Vx[i], Vxx[i], dV_i = value_update(Qx, Qu, Qxx, Quu, Qux, k[i], K[i])
-        dV[0] += dV_i[0]
-        dV[1] += dV_i[1]
-    if not math.isfinite(float(Vx.sum() + Vxx.sum() + dV.sum() + k.sum() + K.sum())):
-        ok = False
+        dV += dV_i  # elementwise: dV[0] += k^T Qu, dV[1] += 1/2 k^T Quu k
+    ok = ok and math.isfinite(float(Vx.sum() + Vxx.sum() + dV.sum() + k.sum() + K.sum()))
     return BackwardPass(k, K, Vx, Vxx, dV, ok, min_eig, failed_stage, Q)
 
 

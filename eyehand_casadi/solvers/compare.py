@@ -68,6 +68,54 @@ def _note(a: SolverResult, b: SolverResult, cost_rel: float, tol: dict, kkt: dic
     return f"Both solvers reach the same solution (cost {Ja:.12g} vs {Jb:.12g})."
 
 
+def _tolerances(tolerances: dict[str, float] | None) -> dict[str, float]:
+    """DEFAULT_TOLERANCES with the given ones (known keys only) as floats."""
+    tol = dict(DEFAULT_TOLERANCES)
+    if tolerances:
+        unknown = set(tolerances) - set(DEFAULT_TOLERANCES)
+        if unknown:
+            raise ValueError(f"unknown tolerance keys {sorted(unknown)}; known: {sorted(DEFAULT_TOLERANCES)}")
+        tol.update({k: float(v) for k, v in tolerances.items()})
+    return tol
+
+
+def _trajectories(problem, a: SolverResult, b: SolverResult) -> tuple[np.ndarray, ...]:
+    """Xa, Ua, Xb, Ub as float arrays, each of the problem's shape."""
+    N, nx, nu = problem.N, problem.nx, problem.nu
+    Xa, Ua = np.asarray(a.X, float), np.asarray(a.U, float)
+    Xb, Ub = np.asarray(b.X, float), np.asarray(b.U, float)
+    for name, arr, shape in (("ddp X", Xa, (N + 1, nx)), ("ddp U", Ua, (N, nu)),
+                             ("nlp X", Xb, (N + 1, nx)), ("nlp U", Ub, (N, nu))):
+        if arr.shape != shape:
+            raise ValueError(f"{name} has shape {arr.shape}, the problem needs {shape}")
+    return Xa, Ua, Xb, Ub
+
+
+def _kkt_at(problem, Xa, Ua, a: SolverResult, tol: dict, reasons: list, warnings: list) -> dict | None:
+    """The NLP's KKT residuals at the DDP solution with its costates (None without costates),
+    a reason for each above its tolerance."""
+    if a.costates is None:
+        warnings.append("ddp result has no costates: NLP KKT residuals at its solution not checked")
+        return None
+    kkt = kkt_residuals(problem, Xa, Ua, a.costates)
+    if not (kkt["primal"] <= tol["kkt_primal"]):
+        reasons.append(f"kkt_primal at ddp solution: {kkt['primal']:.3e} > {tol['kkt_primal']:.1e} "
+                       f"(worst at stage {kkt['worst_primal_stage']})")
+    if not (kkt["dual"] <= tol["kkt_dual"]):
+        reasons.append(f"kkt_dual at ddp solution with its costates: {kkt['dual']:.3e} > "
+                       f"{tol['kkt_dual']:.1e} (worst at stage {kkt['worst_dual_stage']})")
+    return kkt
+
+
+def _certificate(a: SolverResult, warnings: list) -> float | None:
+    """DDP's certificate (the smallest eigenvalue of Quu), with a warning when it is not > 0."""
+    cert = _num(a.info.get("certificate_min_eig_quu") if isinstance(a.info, dict) else None)
+    if cert is not None and not cert > 0:
+        warnings.append(f"ddp certificate: min eigenvalue of Q_uu is {cert:.3e} <= 0, "
+                        "the ddp solution is not certified a strict local minimum")
+    return cert
+
+
 def compare_solutions(problem, ddp_result: SolverResult, nlp_result: SolverResult,
                       tolerances: dict[str, float] | None = None) -> dict[str, Any]:
     """A JSON-friendly report comparing two solutions (a = ddp_result, b = nlp_result).
@@ -78,20 +126,10 @@ def compare_solutions(problem, ddp_result: SolverResult, nlp_result: SolverResul
     a.info["certificate_min_eig_quu"], None if absent); tolerances; agree; reasons (why not);
     warnings; note (plain sentence, e.g. different local minima with both costs).
     """
-    tol = dict(DEFAULT_TOLERANCES)
-    if tolerances:
-        unknown = set(tolerances) - set(DEFAULT_TOLERANCES)
-        if unknown:
-            raise ValueError(f"unknown tolerance keys {sorted(unknown)}; known: {sorted(DEFAULT_TOLERANCES)}")
-        tol.update({k: float(v) for k, v in tolerances.items()})
+    tol = _tolerances(tolerances)
     a, b = ddp_result, nlp_result
     N, nx, nu = problem.N, problem.nx, problem.nu
-    Xa, Ua = np.asarray(a.X, float), np.asarray(a.U, float)
-    Xb, Ub = np.asarray(b.X, float), np.asarray(b.U, float)
-    for name, arr, shape in (("ddp X", Xa, (N + 1, nx)), ("ddp U", Ua, (N, nu)),
-                             ("nlp X", Xb, (N + 1, nx)), ("nlp U", Ub, (N, nu))):
-        if arr.shape != shape:
-            raise ValueError(f"{name} has shape {arr.shape}, the problem needs {shape}")
+    Xa, Ua, Xb, Ub = _trajectories(problem, a, b)
 
     Ja, Jb = float(a.cost), float(b.cost)
     cost_rel = abs(Ja - Jb) / max(1.0, abs(Ja))
@@ -114,23 +152,8 @@ def compare_solutions(problem, ddp_result: SolverResult, nlp_result: SolverResul
         k = int(np.unravel_index(np.argmax(dx), dx.shape)[0])
         reasons.append(f"states: max |x_a - x_b| = {max_dx:.3e} > {tol['states']:.1e} (worst at stage {k})")
 
-    kkt = None
-    if a.costates is not None:
-        kkt = kkt_residuals(problem, Xa, Ua, a.costates)
-        if not (kkt["primal"] <= tol["kkt_primal"]):
-            reasons.append(f"kkt_primal at ddp solution: {kkt['primal']:.3e} > {tol['kkt_primal']:.1e} "
-                           f"(worst at stage {kkt['worst_primal_stage']})")
-        if not (kkt["dual"] <= tol["kkt_dual"]):
-            reasons.append(f"kkt_dual at ddp solution with its costates: {kkt['dual']:.3e} > "
-                           f"{tol['kkt_dual']:.1e} (worst at stage {kkt['worst_dual_stage']})")
-    else:
-        warnings.append("ddp result has no costates: NLP KKT residuals at its solution not checked")
-
-    cert = a.info.get("certificate_min_eig_quu") if isinstance(a.info, dict) else None
-    cert = _num(cert)
-    if cert is not None and not cert > 0:
-        warnings.append(f"ddp certificate: min eigenvalue of Q_uu is {cert:.3e} <= 0, "
-                        "the ddp solution is not certified a strict local minimum")
+    kkt = _kkt_at(problem, Xa, Ua, a, tol, reasons, warnings)
+    cert = _certificate(a, warnings)
 
     note = _note(a, b, cost_rel, tol, kkt, reasons)
     return {

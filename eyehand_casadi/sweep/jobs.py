@@ -1,14 +1,14 @@
-"""The job of a sweep's cell: a function (config, options, write_dir) -> the row's result fields.
-The options' names are checked against JOB_OPTIONS when the spec is read (sweep/spec.py).
+"""The library's jobs of a sweep's cell: functions (config, options, write_dir) -> the row's result
+fields, registered as registry.CORE; the options' names are checked when the spec is
+read (sweep/spec.py).
 
 Each job writes its run's files into `write_dir` (the usual summary.json, solution.npz,
 config.yaml, ...) through the same pipeline step as its command, and returns the fields of the
 cell's row (status, cost and the behaviour metrics); an exception is the cell's error.  A new job
-is one entry of JOBS:
+is one entry of JOBS (or of a study's Study):
 
 - `solve`: pipeline.run_solve (eyehand-solve);
 - `compare`: pipeline.run_compare (eyehand-compare); options `solvers` (default [ipopt]), `cold`;
-- `dense`: the search against `starts` (default 200) random starts (sweep/dense.py; dense.json);
 - `simulate`: pipeline.run_simulate (eyehand-simulate; its `simulate` and `world` sections are
   config keys, so they are axes like any other).
 """
@@ -16,7 +16,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..config import ConfigError
 
 
 def _silent(msg: str):
@@ -62,18 +61,6 @@ def compare_job(cfg: dict, options: dict, write_dir: Path) -> dict:
             "max_abs_du": report.get("max_abs_du"), "max_abs_dx": report.get("max_abs_dx")}
 
 
-def dense_job(cfg: dict, options: dict, write_dir: Path) -> dict:
-    from ..runs import write_dense
-    from .dense import check_scene, dense_fields
-
-    starts = options.get("starts", 200)
-    if not (isinstance(starts, int) and not isinstance(starts, bool) and 0 <= starts <= 100_000):
-        raise ConfigError("options.starts: the job dense has one option, starts: an integer from 0 to 100000")
-    check = check_scene(cfg, starts)
-    write_dense(write_dir, cfg, check)
-    return dense_fields(check)
-
-
 def simulate_job(cfg: dict, options: dict, write_dir: Path) -> dict:
     """pipeline.run_simulate (eyehand-simulate): both planners' trials in the same worlds; the row
     has each planner's failure rate and the paired difference with its McNemar p."""
@@ -90,6 +77,7 @@ def simulate_job(cfg: dict, options: dict, write_dir: Path) -> dict:
             "cost_difference": paired["cost_difference"]["mean"]}
 
 
-JOBS = {"solve": solve_job, "compare": compare_job, "dense": dense_job, "simulate": simulate_job}
-# the options each job takes (checked when the spec is read, before anything runs)
-JOB_OPTIONS = {"solve": (), "compare": ("solvers", "cold"), "dense": ("starts",), "simulate": ()}
+# The library's jobs in the registry (sweep/registry.py, CORE), with the options each takes (checked
+# when the spec is read, before anything runs); the studies register theirs (e.g. `dense`) beside them.
+JOBS = {"solve": solve_job, "compare": compare_job, "simulate": simulate_job}
+JOB_OPTIONS = {"solve": (), "compare": ("solvers", "cold"), "simulate": ()}

@@ -28,7 +28,7 @@ from typing import Callable
 from ..config import ConfigError
 from ..executors import resolve_workers
 from ..io import OutputError, RunDirectory, error_summary, write_json_atomic, write_yaml_atomic
-from .jobs import JOBS
+from .registry import registry
 from .spec import Cell
 from .table import write_table
 
@@ -70,7 +70,7 @@ def run_cell(cell: Cell) -> CellOutcome:
     t0 = time.perf_counter()
     try:
         try:
-            fields = JOBS[cell.job](cell.config, cell.options, staging)
+            fields = registry().jobs[cell.job](cell.config, cell.options, staging)
             error = None
         except Exception as e:  # the cell's error goes into its row; the sweep goes on
             fields, error = {"status": ERROR, "ok": False}, _error_text(e)

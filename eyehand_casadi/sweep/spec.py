@@ -1,6 +1,6 @@
 """A sweep's spec (YAML) and its cells.
 
-    job: solve                 # solve | compare | simulate (the registry of eyehand_casadi/sweep/jobs.py)
+    job: solve                 # solve | compare | simulate | a study's job (the registry, sweep/registry.py)
     options: {}                # the job's options (compare: solvers, cold)
     base: ../configs/default.yaml   # the config of every cell (relative to the spec; null: the packaged defaults)
     configs:                   # or: one cell base per config file (scenes, regimes); globs allowed;
@@ -12,7 +12,7 @@
       horizon.N: [40, 75]
     combine: grid              # grid (every combination) or zip (the i-th value of every axis)
     seeds: [0, 1]              # an axis over the config's `seed`
-    report: scenes             # the report of `eyehand-sweep report` (scenes | regimes | dense | correlated | tau), optional
+    report: scenes             # the report of `eyehand-sweep report` (a study's: scenes | regimes | dense | correlated | tau), optional
 
 The cells are configs x (axes, grid or zipped) x seeds.  A cell's config is the config file with
 `solver.verbose=0`, `output.figures=false`, `search.workers=1`, `simulate.workers=1` (one core: the
@@ -36,8 +36,7 @@ import yaml
 
 from .. import config as config_mod
 from ..config import ConfigError
-from .jobs import JOB_OPTIONS
-from .report import REPORTS
+from .registry import registry
 
 SPEC_KEYS = ("job", "options", "base", "configs", "random_scenes", "set", "axes", "combine", "seeds", "report")
 COMBINE = ("grid", "zip")
@@ -146,7 +145,7 @@ def _choice(raw: dict, key: str, choices, default):
     return value
 
 
-def parse_spec(raw, path: Path | None = None, jobs=()) -> SweepSpec:
+def parse_spec(raw, path: Path | None = None, jobs=None) -> SweepSpec:
     """The spec of a mapping read from `path` (relative file names are relative to its folder)."""
     if not isinstance(raw, dict):
         raise ConfigError(f"spec: expected a mapping of {', '.join(SPEC_KEYS)}, got {type(raw).__name__}")
@@ -154,11 +153,12 @@ def parse_spec(raw, path: Path | None = None, jobs=()) -> SweepSpec:
     if unknown:
         raise ConfigError(f"{unknown[0]}: unknown key of a sweep spec; expected one of {', '.join(SPEC_KEYS)}")
     here = path.parent if path is not None else Path(".")
-    job = _choice(raw, "job", jobs, "solve")
+    known = registry()
+    job = _choice(raw, "job", tuple(known.jobs) if jobs is None else tuple(jobs), "solve")
     options = raw.get("options") or {}
     if not isinstance(options, dict):
         raise ConfigError("options: expected a mapping of the job's options")
-    allowed = JOB_OPTIONS.get(job, ())
+    allowed = known.job_options.get(job, ())
     unknown = [k for k in options if k not in allowed]
     if unknown:
         raise ConfigError(f"options.{unknown[0]}: unknown option of the job {job}; expected "
@@ -178,12 +178,12 @@ def parse_spec(raw, path: Path | None = None, jobs=()) -> SweepSpec:
         raise ConfigError("seeds: expected a non-empty list of integers from 0 to 2**32 - 1")
     report = raw.get("report")
     if report is not None:
-        _choice(raw, "report", tuple(REPORTS), None)
+        _choice(raw, "report", tuple(known.reports), None)
     return SweepSpec(path, job, options, configs, _pairs(raw.get("set"), "set"), _axes(raw.get("axes")),
                      _choice(raw, "combine", COMBINE, "grid"), seeds, report)
 
 
-def read_spec(path: str | Path, jobs=()) -> SweepSpec:
+def read_spec(path: str | Path, jobs=None) -> SweepSpec:
     path = Path(path)
     try:
         text = path.read_text()

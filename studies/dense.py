@@ -10,12 +10,23 @@ clock?
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 
+from eyehand_casadi import runs
+from eyehand_casadi.analysis.metrics import analyse
+from eyehand_casadi.config import ConfigError
+from eyehand_casadi.pipeline import build, local_solver, run_settings, search_plans, solution_arrays
+from eyehand_casadi.search import Search, StartRunner, best_index, distinct_best, random_starts
+from eyehand_casadi.sweep.reporting import SHORT, check_complete
+from eyehand_casadi.sweep.table import read_table
+
+
 TOLERANCE = 0.005
+
+
 REFINE_DENSE = 3  # the dense search's best plans (one per order and routes) whose timing is refined too
-SHORT = {"start": "S", "right_gate": "R", "left_gate": "L", "target": "T"}
 
 
 def _quiet(msg: str):
@@ -23,9 +34,6 @@ def _quiet(msg: str):
 
 
 def plan_facts(problem, result) -> dict:
-    from ..analysis.metrics import analyse
-    from ..pipeline import solution_arrays
-
     m = analyse(solution_arrays(problem, result))
     return {"cost": result.cost, "status": result.status, "passes": all(m["gates_passed"].values()),
             "order": m["fixation_order"],
@@ -37,9 +45,6 @@ def plan_facts(problem, result) -> dict:
 def check_scene(cfg: dict, n_starts: int) -> dict:
     """The search and the dense search on the scene of `cfg` (module docstring), the random starts
     drawn with the config's seed."""
-    from ..pipeline import build, local_solver, run_settings, search_plans
-    from ..search import Search, StartRunner, best_index, distinct_best, random_starts
-
     s = run_settings(cfg)
     problem, _ = build(s, echo=_quiet)
     solve = local_solver(s, problem, None, 0, _quiet)
@@ -76,6 +81,16 @@ def dense_fields(check: dict) -> dict:
             "fixation_order": ">".join(s["order"] or []), "lead_left_s": s["lead_s"]["left"],
             "lead_right_s": s["lead_s"]["right"], "cheapest_not_passing": check["cheapest_not_passing"],
             "search_plans": check["search_plans"], "dense_converged": check["dense_converged"]}
+
+
+def dense_job(cfg: dict, options: dict, write_dir: Path) -> dict:
+    """The sweep job `dense` (option `starts`, default 200): check_scene's check, as dense.json."""
+    starts = options.get("starts", 200)
+    if not (isinstance(starts, int) and not isinstance(starts, bool) and 0 <= starts <= 100_000):
+        raise ConfigError("options.starts: the job dense has one option, starts: an integer from 0 to 100000")
+    check = check_scene(cfg, starts)
+    runs.write_dense(write_dir, cfg, check)
+    return dense_fields(check)
 
 
 def departure_fit(rows: list[dict]) -> dict | None:
@@ -119,3 +134,18 @@ def dense_markdown(rows: list[dict]) -> str:
                 f"{fit['residual_sd']:.3f} s against {fit['clock_sd']:.3f} s for a fixed clock time and "
                 f"{fit['lead_sd']:.3f} s for a fixed lead)."]
     return "\n".join(out) + "\n"
+
+
+def dense_report(out: Path) -> tuple[str, list[dict], list, dict]:
+    """(markdown, csv rows, no gallery) of the dense check (sweep job dense): every cell's dense.json."""
+    table = read_table(out)
+    check_complete(out, table)
+    rows = []
+    for _, row in table.iterrows():
+        check = runs.read_json(out / row["run"] / runs.DENSE)
+        rows.append(dict(check, scene=row["config"] if "config" in table.columns else row["label"]))
+    csv_rows = [{"scene": r["scene"], "search_cost": r["search"]["cost"],
+                 "dense_cost": None if r["dense"] is None else r["dense"]["cost"], "excess": r["excess"],
+                 "passes": r["search"]["passes"], "cheapest_not_passing": r["cheapest_not_passing"], "ok": r["ok"]}
+                for r in rows]
+    return dense_markdown(rows), csv_rows, [], {}

@@ -1,0 +1,123 @@
+"""A plan as the trials execute it (TrialPlan: controls, beliefs, gains), a batch of trials' results
+(TrialBatch), and the checks of what the engine is given (see simulation.engine)."""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from statistics import NormalDist
+
+import numpy as np
+
+from ..model import layout
+from ..problem import EyeHandProblem
+from .worlds import TrialWorlds
+
+
+NEES_DOF = layout.N_UNCERTAIN
+BLOCK_TRIALS = 50  # trials per generated call (the last block is padded)
+
+
+@dataclass(frozen=True)
+class TrialPlan:
+    """A plan as the policies use it: controls U (N, 6), beliefs X (N+1, nx), gains K (N, 6, nx)."""
+
+    U: np.ndarray
+    X: np.ndarray
+    K: np.ndarray | None = None
+
+
+@dataclass
+class TrialBatch:
+    """T closed-loop trials of one policy (stage index second)."""
+
+    true_states: np.ndarray  # (T, N+1, 17)
+    beliefs: np.ndarray      # (T, N+1, nx): the EKF's mean (17) and covariance parameters
+    controls: np.ndarray     # (T, N, 6) applied
+    nees: np.ndarray         # (T, N+1) of the 14 uncertain coordinates against the EKF covariance
+    policy: str
+    nees_dof: int = NEES_DOF
+    # replan: replan_status (counts by solver status), replan_solves, replan_iterations,
+    # replan_solve_time_s (summed over the solves of all workers)
+    info: dict = field(default_factory=dict)
+
+
+def nees_band(trials: int, dof: int = NEES_DOF, level: float = 0.95) -> tuple[float, float]:
+    """The central `level` interval of the trial-average NEES of a consistent filter at one time:
+    chi-square(trials * dof) / trials, by the Wilson-Hilferty cube-root normal approximation
+    (relative error ~1e-4 at trials * dof >= 100; no scipy)."""
+    n = _check_int("trials", trials) * dof
+    z = NormalDist().inv_cdf(0.5 + level / 2)
+    c = 2.0 / (9.0 * n)
+    return tuple(float(n * (1 - c + s * z * math.sqrt(c)) ** 3 / trials) for s in (-1.0, 1.0))
+
+
+def as_plan(plan) -> TrialPlan:
+    """A TrialPlan from a TrialPlan, a solution.npz mapping or a SolverResult."""
+    if isinstance(plan, TrialPlan):
+        return plan
+    if isinstance(plan, Mapping) or hasattr(plan, "files"):  # dict or NpzFile
+        keys = set(plan.files) if hasattr(plan, "files") else set(plan)
+        for key in ("controls", "belief"):
+            if key not in keys:
+                raise ValueError(f"plan.{key}: missing (solution.npz has controls, belief, gains)")
+        return TrialPlan(np.asarray(plan["controls"], float), np.asarray(plan["belief"], float),
+                         np.asarray(plan["gains"], float) if "gains" in keys else None)
+    if hasattr(plan, "U") and hasattr(plan, "X"):
+        gains = getattr(plan, "info", {}).get("gains")
+        return TrialPlan(np.asarray(plan.U, float), np.asarray(plan.X, float),
+                         None if gains is None else np.asarray(gains, float))
+    raise ValueError("plan: expected a TrialPlan, a solution.npz mapping or a SolverResult")
+
+
+def mean_plan(problem: EyeHandProblem, U: np.ndarray, K_mean: np.ndarray | None = None) -> TrialPlan:
+    """A plan of controls U (N, 6) (e.g. a certainty-equivalent plan on the 17 means) in the
+    problem's belief coordinates: X the nominal belief rollout of U (eq. 2, 4, 5), K the gains on
+    the mean K_mean (N, 6, 17) and zero on the covariance parameters (None: no gains)."""
+    U = np.asarray(U, float)
+    X, _ = problem.ocp.rollout(U)
+    if K_mean is None:
+        return TrialPlan(U, X, None)
+    K = np.zeros((problem.N, problem.ocp.nu, problem.ocp.nx))
+    K[:, :, :layout.NX_MEAN] = np.asarray(K_mean, float)
+    return TrialPlan(U, X, K)
+
+
+def _check_shape(name: str, a: np.ndarray, shape: tuple):
+    if a.shape != shape:
+        raise ValueError(f"plan.{name}: expected shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"plan.{name}: expected finite numbers")
+
+
+def checked_plan(problem: EyeHandProblem, plan, policy: str) -> TrialPlan:
+    """The plan as float arrays of the problem's shapes; K = 0 for open_loop."""
+    plan = as_plan(plan)
+    N, nx, nu = problem.N, problem.ocp.nx, problem.ocp.nu
+    _check_shape("controls", plan.U, (N, nu))
+    _check_shape("belief", plan.X, (N + 1, nx))
+    if policy == "open_loop":
+        return TrialPlan(plan.U, plan.X, np.zeros((N, nu, nx)))
+    if plan.K is None:
+        raise ValueError(f"plan.gains: policy {policy} needs the plan's feedback gains (N, 6, nx)")
+    _check_shape("gains", plan.K, (N, nu, nx))
+    return plan
+
+
+def _check_int(name: str, value, lo: int = 1, allow_none: bool = False):
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
+        raise ValueError(f"{name}: expected an integer >= {lo}, got {value!r}")
+    return int(value)
+
+
+def _check_worlds(problem: EyeHandProblem, worlds: TrialWorlds):
+    if not isinstance(worlds, TrialWorlds):
+        raise ValueError("worlds: expected TrialWorlds (sample_worlds, zero_noise_worlds)")
+    T, N = worlds.trials, problem.N
+    want = {"x0_true": (T, layout.NX_MEAN), "process": (T, N, layout.N_UNCERTAIN),
+            "observation": (T, N, layout.N_UNCERTAIN)}
+    for name, shape in want.items():
+        if getattr(worlds, name).shape != shape:
+            raise ValueError(f"worlds.{name}: expected shape {shape} (N = {N}), got {getattr(worlds, name).shape}")
