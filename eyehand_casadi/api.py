@@ -28,6 +28,11 @@ from .io import RunDirectory
 from .pipeline.settings import configured_output_dir
 
 
+def _array(name: str, doc: str) -> property:
+    """A Run's property: its solution.npz array `name`."""
+    return property(lambda self: self.arrays[name], doc=doc)
+
+
 @dataclass
 class Run:
     """One solved run: its resolved config, summary.json, the solution.npz arrays, its directory."""
@@ -42,25 +47,10 @@ class Run:
         return (f"Run(status={self.summary.get('status')!r}, cost={self.summary.get('cost')}, "
                 f"N={self.summary.get('N')}, out_dir={str(self.out_dir) if self.out_dir else None!r})")
 
-    @property
-    def t(self) -> np.ndarray:
-        """Times [N+1] (s)."""
-        return self.arrays["t"]
-
-    @property
-    def mean(self) -> np.ndarray:
-        """Belief means [N+1, 17], columns named by `state_names`."""
-        return self.arrays["mean"]
-
-    @property
-    def variance(self) -> np.ndarray:
-        """Belief variances [N+1, 14] (the diagonal of Sigma), columns named by `variance_names`."""
-        return self.arrays["variance"]
-
-    @property
-    def controls(self) -> np.ndarray:
-        """Displacements per step [N, 6]: hand 1, hand 2, gaze (x, y each)."""
-        return self.arrays["controls"]
+    t = _array("t", "Times [N+1] (s).")
+    mean = _array("mean", "Belief means [N+1, 17], columns named by `state_names`.")
+    variance = _array("variance", "Belief variances [N+1, 14] (the diagonal of Sigma), columns named by `variance_names`.")
+    controls = _array("controls", "Displacements per step [N, 6]: hand 1, hand 2, gaze (x, y each).")
 
     @property
     def state_names(self) -> list[str]:

@@ -45,34 +45,33 @@ DEFAULT_MIN_DURATION = 0.05
 
 
 @dataclass(frozen=True)
-class Fixation:
-    """A fixation: samples start_index..end_index (inclusive) of the trace."""
+class _Interval:
+    """Samples start_index..end_index (inclusive) of a trace, from start_s to end_s."""
 
     start_index: int
     end_index: int
     start_s: float
     end_s: float
-    duration_s: float
-    x: float
-    y: float
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
 @dataclass(frozen=True)
-class Saccade:
+class Fixation(_Interval):
+    """A fixation: samples start_index..end_index (inclusive) of the trace, where the gaze rests at (x, y)."""
+
+    duration_s: float
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class Saccade(_Interval):
     """A saccade: from sample start_index to sample end_index (inclusive)."""
 
-    start_index: int
-    end_index: int
-    start_s: float
-    end_s: float
     amplitude: float
     peak_speed: float
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def gaze_speed(t, gaze) -> np.ndarray:
