@@ -1,7 +1,7 @@
 # The parameter regimes of section 4 (configs/regimes/*.yaml) with their references: the default
 # config, and scene 03 (gates off the hands' straight paths) for the two obstacle-weight regimes.
 #   eyehand-sweep sweeps/regimes.yaml --out runs/regimes
-#   eyehand-sweep report runs/regimes --docs                 (the README's regimes table; rules in sweep/report.py)
+#   eyehand-sweep report runs/regimes --docs                 (the regimes table; rules in studies/regimes.py)
 job: solve
 configs:
   - ../configs/default.yaml
