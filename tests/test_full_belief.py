@@ -73,7 +73,7 @@ def cfg(cache_dir):
 def problem(cfg):
     from eyehand_casadi.pipeline import build
 
-    prob, _ = build(copy.deepcopy(cfg), lambda m: None)
+    prob, _ = build(run_settings(copy.deepcopy(cfg)), lambda m: None)
     return prob
 
 

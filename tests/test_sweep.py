@@ -35,7 +35,7 @@ def client(cheap):
     from eyehand_casadi.config import load_config
     from eyehand_casadi.sweep.runner import local_cluster
 
-    build(load_config(None, cheap), echo=lambda m: None)  # the libraries once, before the workers start
+    build(run_settings(load_config(None, cheap)), echo=lambda m: None)  # the libraries once, before the workers start
     with local_cluster(2) as cluster, Client(cluster, set_as_default=False) as c:
         yield c
 
