@@ -275,8 +275,13 @@ def test_quadratic_convergence_of_ddp_and_linear_of_ilqr(pendulum_runs):
     assert np.all(tail > 1e-2) and np.all(tail < 0.5)  # linear, not tending to 0
     assert tail.max() / tail.min() < 2.0  # roughly constant
     assert ilqr[-1][1] / ilqr[-1][0] ** 2 > 1e2  # and certainly not quadratic
-    for r in runs.values():  # full steps near the optimum
-        assert all(g["alpha"] == 1.0 for g in r.info["log"][-3:])
+    for r in runs.values():
+        # Full steps near the optimum, wherever the line search's test means something: once the
+        # expected decrease is at the rounding level of J (~1e-16 |J|), actual/expected is noise
+        # and which alpha passes depends on the BLAS kernel's summation order, not on the solver.
+        near = [g for g in r.info["log"] if g["accepted"] and g["cost"] + g["actual"] - J_star < 2.0
+                and g["expected"] > noise]  # steps from an error below 2
+        assert len(near) >= 2 and all(g["alpha"] == 1.0 for g in near)
 
 
 def test_costates_are_adjoints_and_cost_sensitivities(pendulum_runs):
