@@ -203,11 +203,11 @@ whole), table.csv and table.parquet (one row per cell), sweep.json (the spec).""
 
 
 def _sweep_report_main(argv) -> int:
-    ap = _Parser(prog="eyehand-sweep report", description="Write a sweep's report (the README's tables and galleries).")
+    ap = _Parser(prog="eyehand-sweep report", description="Write a sweep's report (the tables and galleries of docs/results/).")
     ap.add_argument("dir", help="the sweep's output directory")
     ap.add_argument("--docs", action="store_true",
-                    help="also write docs/figures/ and the README's table (between its markers)")
-    ap.add_argument("--readme", default="README.md", help="the README to update with --docs (default README.md)")
+                    help="also write docs/figures/ and the table of its docs/results/ page (between its markers)")
+    ap.add_argument("--readme", default="README.md", help="the README beside the docs/ to update with --docs (default README.md)")
     ap.add_argument("--debug", action="store_true", help="on an internal error, print the traceback")
     args = ap.parse_args(argv)
 

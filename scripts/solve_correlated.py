@@ -8,7 +8,7 @@ The same as `eyehand-sweep sweeps/correlated.yaml --out DIR --resume [--set ...]
 solved in DIR from the same config are kept) followed by `eyehand-sweep report DIR [--docs]`: the
 five cases of rigid gates and an uncertain registration, correlated.md, correlated.json,
 correlated.csv and a plane figure per case (correlated_<case>.png) in DIR; with --docs also in
-docs/figures/ and the table into README.md between `<!-- correlated-table:begin -->` and
+docs/figures/ and the table into docs/results/correlated.md between `<!-- correlated-table:begin -->` and
 `<!-- correlated-table:end -->` (eyehand_casadi/sweep/report.py, correlated_report).
 """
 import sys

@@ -5,7 +5,7 @@
 
 The same as `eyehand-sweep sweeps/scenes.yaml --out DIR --resume` (cells already solved in DIR
 from the same config are kept) followed by `eyehand-sweep report DIR [--docs]` (with --docs the
-gallery and tables also go to docs/figures/ and the table into README.md).
+gallery and tables also go to docs/figures/ and the table into its page of docs/results/).
 """
 import sys
 

@@ -35,7 +35,7 @@ def run_spec(spec: dict, name: str, out: str, docs: bool = False, workers=None, 
 def run(kind: str, argv) -> int:
     ap = argparse.ArgumentParser(description=f"Solve sweeps/{kind}.yaml with eyehand-sweep and write its report.")
     ap.add_argument("--out", default=f"runs/{kind}")
-    ap.add_argument("--docs", action="store_true", help="also docs/figures/ and the README's table")
+    ap.add_argument("--docs", action="store_true", help="also docs/figures/ and the table of its docs/results/ page")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a config override of every cell (eyehand-sweep --set)")
     ap.add_argument("--workers", default=None)

@@ -30,7 +30,7 @@ def main(argv=None) -> int:
     ap.add_argument("--taus", type=float, nargs="+", default=[0.04, 0.02, 0.01, 0.005])
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--out", default="runs/tau")
-    ap.add_argument("--docs", action="store_true", help="also docs/figures/ and the README's tau table")
+    ap.add_argument("--docs", action="store_true", help="also docs/figures/ and the tau table of docs/results/time-step.md")
     ap.add_argument("--json", default=None)
     ap.add_argument("--workers", default=None)
     ap.add_argument("--scheduler", default=None)

@@ -256,7 +256,8 @@ def test_the_simulate_job_gives_the_rows_of_its_cells_run_alone(client, cheap, t
 def test_the_correlated_report_s_rows_are_what_its_cells_files_say(client, cheap, tmp_path):
     """Two cases (config entries with their own set) at the cheap settings, a 3-start search: each
     row's cost, order, leads, fixation places and stds as the cell's summary.json, solution.npz and
-    config say; the markdown, a figure per case, and with docs the README's block and docs/figures/."""
+    config say; the markdown, a figure per case, and with docs the block of docs/results/correlated.md
+    and docs/figures/."""
     import json
 
     from eyehand_casadi.config import load_config
@@ -271,7 +272,9 @@ def test_the_correlated_report_s_rows_are_what_its_cells_files_say(client, cheap
     out = tmp_path / "sweep"
     run_sweep(cells_of(raw), out, client=client, progress=False, spec={"report": "correlated"})
     readme = tmp_path / "README.md"
-    readme.write_text("x\n<!-- correlated-table:begin -->\nold\n<!-- correlated-table:end -->\ny\n")
+    page = tmp_path / "docs" / "results" / "correlated.md"
+    page.parent.mkdir(parents=True)
+    page.write_text("x\n<!-- correlated-table:begin -->\nold\n<!-- correlated-table:end -->\ny\n")
     write_report(out, docs=True, readme=readme)
     rows = json.loads((out / "correlated.json").read_text())
     assert [r["case"] for r in rows] == ["narrow", "wide"]
@@ -305,6 +308,6 @@ def test_the_correlated_report_s_rows_are_what_its_cells_files_say(client, cheap
     assert gate_fixations >= 2  # the places and stds were compared, not skipped
     md = (out / "correlated.md").read_text()
     assert [line.split(" | ")[0] for line in md.splitlines()[2:]] == ["| narrow", "| wide"]
-    assert readme.read_text() == f"x\n<!-- correlated-table:begin -->\n{md}<!-- correlated-table:end -->\ny\n"
+    assert page.read_text() == f"x\n<!-- correlated-table:begin -->\n{md}<!-- correlated-table:end -->\ny\n"
     for d in (out, tmp_path / "docs" / "figures"):
         assert all((d / f"correlated_{c}.png").stat().st_size > 0 for c in ("narrow", "wide"))

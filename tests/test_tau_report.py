@@ -1,6 +1,6 @@
 """The tau report (sweeps/tau.yaml, eyehand_casadi/sweep/report.py): scripts/tau_convergence.py on
 three time steps (3 s at tau 0.04 / 0.02 / 0.01, test_tau.py's libraries, a search of one schedule),
-its criteria against the cells' summary.json, the README block written twice, and the three
+its criteria against the cells' summary.json, the block of docs/results/time-step.md written twice, and the three
 criteria on hand-made rows."""
 from __future__ import annotations
 
@@ -62,15 +62,18 @@ def test_the_reports_criteria_are_those_of_the_cells_summaries(swept):
     assert md.count("\n| ") == len(TAUS) and f"| 0.02 | 150 | {costs[1]:.6f} | R > L > T |" in md
 
 
-def test_the_readme_block_is_replaced_and_a_second_report_changes_nothing(swept, tmp_path):
+def test_the_docs_block_is_replaced_and_a_second_report_changes_nothing(swept, tmp_path):
     out, _ = swept
-    src = (ROOT / "README.md").read_text()
+    src = (ROOT / "docs" / "results" / "time-step.md").read_text()
     readme = tmp_path / "README.md"
-    readme.write_text(src)
+    readme.write_text("")
+    page = tmp_path / "docs" / "results" / "time-step.md"
+    page.parent.mkdir(parents=True)
+    page.write_text(src)
     write_report(out, docs=True, readme=readme)
-    once = readme.read_text()
+    once = page.read_text()
     write_report(out, docs=True, readme=readme)
-    assert readme.read_text() == once
+    assert page.read_text() == once and readme.read_text() == ""
     begin, end = "<!-- tau-table:begin -->\n", "<!-- tau-table:end -->"
     assert once.split(begin)[1].split(end)[0] == (out / "tau.md").read_text()
     assert once.split(begin)[0] == src.split(begin)[0] and once.split(end)[1] == src.split(end)[1]

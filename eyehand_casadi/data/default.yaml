@@ -12,7 +12,7 @@ belief: isotropic            # isotropic (7 variances) | diagonal (14) | full (1
 
 model:
   # Latency k, time since the last saccade.  paper: eq. 5, k' = tau + k / (1 + alpha_k |a_e|)
-  # gaussian: k' = tau + k exp(-|a_e|^2 / (latency_speed tau)^2), same regimes, bounded curvature
+  # gaussian: dk/dt = 1 - r k, r = latency_rate (|a_e| / (tau latency_speed))^2, stepped k' = tau + k exp(-r tau)
   latency_model: gaussian    # paper's form keeps DDP regularised at lambda ~1e4 in the saccadic basin and unconverged after 300 iterations (README)
   latency_speed: 0.3         # gaussian: eye speed (scene widths/s) that resets k. Tuned (was 1.0, ~45 deg/s): at 1.0 the eye glided to a
                              # near gate at 0.5 sw/s (k kept, vision kept) instead of a saccade; 0.3 (~13 deg/s) makes every relocation a

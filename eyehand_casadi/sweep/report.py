@@ -11,8 +11,8 @@ the fixations' places and what they told about the elements not fixated; a plane
 steps over one horizon and the convergence criteria, tau_criteria; markdown and CSV only).
 Each writes `<name>.png` (a gallery of the xy plane, like figure 1(b); not `dense`, `correlated`,
 `tau`), `<name>.md` and `<name>.csv` into the sweep's directory; with docs=True also into
-docs/figures/ beside the README and the markdown table into the README between
-`<!-- <name>-table:begin -->` and `:end -->`.
+docs/figures/ beside the README and the markdown table into its page of docs/results/ (DOCS_TABLES)
+between `<!-- <name>-table:begin -->` and `:end -->`.
 """
 from __future__ import annotations
 
@@ -518,8 +518,11 @@ def tau_report(out: Path) -> Report:
     return Report(tau_markdown(rows, crit), csv_rows)
 
 
-# the reports whose markdown replaces a README table (between <!-- NAME-table:begin/end -->)
-README_TABLES = ("scenes", "regimes", "dense", "correlated", "tau")
+# the results page (beside the README) whose table each report's markdown replaces, between
+# <!-- NAME-table:begin/end -->
+DOCS_TABLES = {"scenes": "docs/results/scenes.md", "regimes": "docs/results/regimes.md",
+               "dense": "docs/results/optimality.md", "correlated": "docs/results/correlated.md",
+               "tau": "docs/results/time-step.md"}
 REPORTS = {"scenes": scenes_report, "regimes": regimes_report, "dense": dense_report,
            "correlated": correlated_report, "tau": tau_report}
 
@@ -554,7 +557,8 @@ def write_report(out: str | Path, docs: bool = False, readme: str | Path = "READ
             kinds += ("json",)
         lines.append(f"wrote {', '.join(str(d / f'{name}.{x}') for x in kinds)}"
                      + (f" and {len(report.figures)} plane figures" if report.figures else ""))
-    if docs and name in README_TABLES:
-        update_readme(readme, f"{name}-table", md)
-        lines.append(f"updated the {name} table in {readme}")
+    if docs and name in DOCS_TABLES:
+        page = readme.parent / DOCS_TABLES[name]
+        update_readme(page, f"{name}-table", md)
+        lines.append(f"updated the {name} table in {page}")
     return lines
