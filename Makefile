@@ -35,8 +35,9 @@ test: $(BIN)/.installed
 test-all: $(BIN)/.installed
 	$(BIN)/python -m pytest -q --durations=15
 
+# NO_MKDOCS_2_WARNING: mkdocs-material's banner about its own end of life (not about these docs)
 docs: $(BIN)/.installed
-	$(BIN)/mkdocs build --strict --site-dir site
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 # Drift: the same fast tier on the newest releases (no constraints), after a table of what differs
 # from the lock.  A failure here with `make test` green is a new release that breaks us.

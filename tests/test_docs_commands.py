@@ -117,3 +117,12 @@ def test_the_site_s_api_example_is_the_readme_s():
     pat = re.compile(r"<!-- api-example:begin -->\s*```python\n(.*?)```", re.S)
     readme, usage = (pat.search((ROOT / p).read_text()) for p in ("README.md", "docs/usage.md"))
     assert readme and usage and readme.group(1) == usage.group(1)
+
+
+def test_the_readme_s_links_reach_files_of_the_repository():
+    """The README is read on its own (the site does not include it): its relative links must exist."""
+    links = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", (ROOT / "README.md").read_text())
+    local = [link for link in links if "://" not in link]
+    assert len(local) >= 10
+    missing = [link for link in local if not (ROOT / link).exists()]
+    assert not missing, missing
