@@ -74,8 +74,7 @@ def _scratch(tmp_path: Path, cache_dir: Path) -> dict:
     for name in ("sweeps", "scripts"):
         (tmp_path / name).symlink_to(ROOT / name)
     (tmp_path / "docs" / "figures").mkdir(parents=True)
-    (tmp_path / ".venv" / "bin").mkdir(parents=True)
-    (tmp_path / ".venv" / "bin" / "python").symlink_to(sys.executable)
+    (tmp_path / ".venv").symlink_to(sys.prefix)  # the venv itself: a lone link to python loses it
     (tmp_path / "xdg").mkdir()
     (tmp_path / "xdg" / "eyehand-casadi").symlink_to(cache_dir)
     env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "xdg"), EYEHAND_TEST_PYTHON=sys.executable,
