@@ -59,6 +59,7 @@ nav:
       - How we read the paper: model.md
       - As implemented: implementation.md
   - Results:
+      - Behaviour: results/index.md
       - The default scene: results/default-scene.md
       - Is it the optimum?: results/optimality.md
       - The time step: results/time-step.md
