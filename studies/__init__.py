@@ -19,9 +19,12 @@ from .regimes import regimes_report
 from .scenes import scenes_report
 from .tau import tau_report
 
-# the reports whose markdown replaces a table of the docs (between <!-- NAME-table:begin/end -->)
-README_TABLES = ("scenes", "regimes", "dense", "correlated", "tau")
+# the results page (beside the README) whose table each report's markdown replaces, between
+# <!-- NAME-table:begin/end -->
+DOCS_TABLES = {"scenes": "docs/results/scenes.md", "regimes": "docs/results/regimes.md",
+               "dense": "docs/results/optimality.md", "correlated": "docs/results/correlated.md",
+               "tau": "docs/results/time-step.md"}
 REPORTS = {"scenes": scenes_report, "regimes": regimes_report, "dense": dense_report,
            "correlated": correlated_report, "tau": tau_report}
 STUDY = Study("studies", jobs={"dense": dense_job}, job_options={"dense": ("starts",)}, reports=REPORTS,
-              tables=README_TABLES)
+              tables=DOCS_TABLES)

@@ -26,12 +26,13 @@ class Study:
     jobs: dict[str, Callable] = field(default_factory=dict)
     job_options: dict[str, tuple[str, ...]] = field(default_factory=dict)
     reports: dict[str, Callable] = field(default_factory=dict)
-    tables: tuple[str, ...] = ()  # reports whose markdown replaces the docs' table (report --docs)
+    # report -> the docs page (relative to the repository) whose table its markdown replaces (report --docs)
+    tables: dict[str, str] = field(default_factory=dict)
 
 
 def _merge(studies: list[Study]) -> Study:
     """One Study of all: a job or report name registered twice is an error (naming both)."""
-    jobs, options, reports, tables, owner = {}, {}, {}, (), {}
+    jobs, options, reports, tables, owner = {}, {}, {}, {}, {}
     for st in studies:
         for kind, names in (("job", st.jobs), ("report", st.reports)):
             for n in names:
@@ -41,7 +42,7 @@ def _merge(studies: list[Study]) -> Study:
         jobs.update(st.jobs)
         options.update({n: tuple(st.job_options.get(n, ())) for n in st.jobs})
         reports.update(st.reports)
-        tables += tuple(st.tables)
+        tables.update(st.tables)
     return Study("registry", jobs, options, reports, tables)
 
 

@@ -186,7 +186,9 @@ def write_report(out: str | Path, docs: bool = False, readme: str | Path = "READ
             kinds += ("json",)
         lines.append(f"wrote {', '.join(str(d / f'{name}.{x}') for x in kinds)}"
                      + (f" and {len(report.figures)} plane figures" if report.figures else ""))
-    if docs and name in registry().tables:
-        update_readme(readme, f"{name}-table", md)
-        lines.append(f"updated the {name} table in {readme}")
+    tables = registry().tables
+    if docs and name in tables:
+        page = readme.parent / tables[name]
+        update_readme(page, f"{name}-table", md)
+        lines.append(f"updated the {name} table in {page}")
     return lines
