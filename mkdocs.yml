@@ -68,5 +68,7 @@ nav:
       - Parameter regimes: results/regimes.md
       - Closed loop: results/closed-loop.md
   - Benchmarks: benchmarks.md
-  - Development: development.md
+  - Development:
+      - Contributing: development.md
+      - Architecture: architecture.md
   - API reference: api.md
