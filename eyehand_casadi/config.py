@@ -111,6 +111,10 @@ def _shell_words(s: str) -> bool:
 def _command(s: str) -> bool:
     return _shell_words(s) and bool(shlex.split(s))
 
+# eyehand-data's fixation detectors and velocity estimates (pymovements' names; recordings/events.py)
+DETECTIONS = ("ivt", "idt")
+VELOCITY_METHODS = ("smooth", "neighbors", "preceding")
+
 SCHEMA: dict[str, Any] = {
     "seed": Field("int", lambda n: 0 <= n < 2**32, "an integer from 0 to 2**32 - 1"),
     "horizon": {
@@ -223,6 +227,17 @@ SCHEMA: dict[str, Any] = {
     "world": {
         "prior_scale": between(1e-6, 1e6, "a factor on the prior's variances"),
         "scene": Field("fixed_scene"),
+    },
+    "recordings": {
+        "detection": Field("str", choices=DETECTIONS),
+        "velocity_threshold_deg_s": between(1e-3, 1e4, "a gaze speed in degrees per second"),
+        "dispersion_threshold_deg": between(1e-4, 90.0, "a dispersion in degrees"),
+        "min_fixation_s": between(0.0, 10.0, "a time in seconds"),
+        "velocity_method": Field("str", choices=VELOCITY_METHODS),
+        "rate_tolerance": between(0.0, 0.5, "a fraction of a sampling period"),
+        "scene_margin": between(0.0, 10.0, "a length in scene widths"),
+        "bootstrap": Field("int", lambda n: 10 <= n <= 1_000_000, "an integer from 10 to 1000000"),
+        "confidence": Field("float", lambda x: 0.5 <= x < 1, "a probability in [0.5, 1)"),
     },
     "codegen": {
         "enabled": Field("bool"),

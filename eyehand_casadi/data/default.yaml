@@ -152,6 +152,18 @@ world:                       # the true worlds of the trials; the defaults draw 
   scene: null                # a fixed true scene instead of a sampled one, {target: [x, y], gates: {left: [[x, y], [x, y]],
                              # right: [[x, y], [x, y]]}} (the scene section's form); the hands are still drawn from the prior
 
+recordings:                  # eyehand-data: human (or synthetic) trials beside the model (docs/data.md)
+  detection: ivt             # fixations by pymovements' ivt (velocity threshold) | idt (dispersion threshold)
+  velocity_threshold_deg_s: 30.0  # ivt: a sample is part of a fixation below this gaze speed; 30 deg/s, the usual human I-VT
+                             # value (30-100); the model's own saccades run at >= 0.9 scene widths/s, ~40 deg/s at 45 deg per width
+  dispersion_threshold_deg: 1.0  # idt: the largest dispersion (x range + y range) of a fixation's samples
+  min_fixation_s: 0.05       # shortest fixation, as the plan analysis (analysis/fixations.py: DEFAULT_MIN_DURATION)
+  velocity_method: smooth    # pymovements pos2vel: smooth (Engbert's 5-sample difference) | neighbors | preceding
+  rate_tolerance: 0.01       # check: a sample interval may differ from a whole number of periods by this fraction
+  scene_margin: 0.1          # check: positions may lie this far (scene widths) outside the unit square (gaze off the scene's edge)
+  bootstrap: 2000            # bootstrap resamples (subjects, then trials within each) for the intervals
+  confidence: 0.95           # of every interval (Wilson for fractions, percentile bootstrap otherwise)
+
 # codegen: generated C for the derivatives and the DDP iteration, with its defaults and meaning in CodegenOptions
 # (eyehand_casadi/codegen.py), same names: enabled, compiler, flags, compile_full, flags_full, cache_dir
 
