@@ -90,6 +90,9 @@ def _draw_panel(ax, panel: dict, half_width: float) -> dict:
     return {"bands": bands, "ellipses": ellipses, "trials": int(states.shape[0])}
 
 
+draw_figure2_panel = _draw_panel  # one figure-2 panel on given axes (recordings.plots: data beside model)
+
+
 def plot_figure2(panels: list[dict], half_width: float, path="figure2", formats=None) -> tuple[list[str], dict]:
     """Figure 2 of the paper for the model's trials, one panel per planner.
 

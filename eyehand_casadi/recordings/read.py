@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .format import COLUMNS, DataError, Screen
+from .format import COLUMNS, POSITION_COLUMNS, DataError, Screen
 
 HAND_FILE_COLUMNS = ("t", "left_x", "left_y", "right_x", "right_y")
 
@@ -44,10 +44,11 @@ def read_samples(path: str | Path) -> pd.DataFrame:
 
 
 def write_samples(df: pd.DataFrame, path: str | Path):
-    """Write a samples table (CSV or Parquet by the suffix)."""
+    """Write a samples table (CSV or Parquet by the suffix); Parquet keeps positions as float32
+    (1e-7 scene widths, far below any tracker's noise) and t as float64."""
     path = Path(path)
     if path.suffix.lower() == ".parquet":
-        df.to_parquet(path, index=False)
+        df.astype({c: "float32" for c in POSITION_COLUMNS}).to_parquet(path, index=False)
     else:
         df.to_csv(path, index=False, float_format="%.6g")
 
