@@ -55,6 +55,7 @@ class Population:
     undershoot_subject_sd: float = 0.04
     corrective_probability: float = 0.6
     corrective_after_s: tuple = (0.12, 0.2)
+    corrective_min_deg: float = 0.75   # no correction of a smaller error (humans leave small ones, Carpenter 1988)
     jitter_deg: float = 0.3
     drift_deg_per_sqrt_s: float = 0.15
     tracker_noise_deg: float = 0.02
@@ -126,38 +127,49 @@ def _add_corrections(plan, subject, pop, rng) -> list[tuple[float, str, bool]]:
     return out
 
 
-def _gaze(t, plan, points, subject, pop, screen, rng) -> tuple[np.ndarray, list[dict]]:
-    """The noise-free gaze (drift included) and the true fixations of a schedule."""
+def _saccade(pos, goal_label, primary, points, subject, pop, screen, rng):
+    """(landing, duration s) of the next saccade from pos, or None for a correction too small to make."""
     deg_per_sw = screen.degrees_per_scene_width()
+    goal = np.asarray(points[goal_label], float)
+    if not primary and _degrees_between(pos, goal, screen) < pop.corrective_min_deg:
+        return None
+    aim = pos + (1.0 - subject["undershoot"]) * (goal - pos) if primary else goal
+    landing = aim + pop.jitter_deg / deg_per_sw * rng.standard_normal(2)
+    return landing, saccade_duration_s(_degrees_between(pos, landing, screen))
+
+
+def _degrees_between(a, b, screen) -> float:
+    return float(np.linalg.norm(np.diff(to_degrees(np.stack([a, b]), screen), axis=0)))
+
+
+def _gaze(t, plan, points, subject, pop, screen, rng) -> tuple[np.ndarray, list[dict]]:
+    """The noise-free gaze (drift included) and the true fixations of a schedule: each fixation
+    from the end of a saccade to the start of the next, its position the mean of its samples."""
+    step = pop.drift_deg_per_sqrt_s / screen.degrees_per_scene_width() * math.sqrt(t[1] - t[0])
     gaze = np.empty((t.size, 2))
-    pos = np.asarray(points["start"], float) + pop.jitter_deg / deg_per_sw * rng.standard_normal(2)
-    starts = [s for s, _, _ in plan]
-    seg_end = [(0.0, None)] + [(s, i) for i, s in enumerate(starts)]
-    fixations, landing, onset, label = [], pos, 0.0, "start"
-    bounds = [0.0] + starts + [t[-1] + 1.0]
+    pos = np.asarray(points["start"], float) + pop.jitter_deg / screen.degrees_per_scene_width() * rng.standard_normal(2)
+    bounds = [0.0] + [s for s, _, _ in plan] + [t[-1] + 1.0]
+    spans = []  # [first sample, last sample, label] of each fixation
     for k in range(len(bounds) - 1):
-        sel = (t >= bounds[k]) & (t < bounds[k + 1])
-        tk = t[sel]
-        if k > 0:
-            _, goal_label, primary = plan[k - 1]
-            goal = np.asarray(points[goal_label], float)
-            aim = pos + (1.0 - subject["undershoot"]) * (goal - pos) if primary else goal
-            landing = aim + pop.jitter_deg / deg_per_sw * rng.standard_normal(2)
-            amp = float(np.linalg.norm(np.diff(to_degrees(np.stack([pos, landing]), screen), axis=0)))
-            dur = saccade_duration_s(amp)
-            onset, label = bounds[k] + dur, goal_label
+        sel = np.flatnonzero((t >= bounds[k]) & (t < bounds[k + 1]))
+        move = None if k == 0 else _saccade(pos, plan[k - 1][1], plan[k - 1][2], points, subject, pop, screen, rng)
+        if move is None:
+            landing, dur = pos, 0.0
         else:
-            dur = 0.0
+            landing, dur = move
+        tk = t[sel]
         moving = tk < bounds[k] + dur
-        steps = pop.drift_deg_per_sqrt_s / deg_per_sw * np.sqrt(np.diff(t[:2])[0]) * rng.standard_normal((tk.size, 2))
-        drift = np.cumsum(np.where(moving[:, None], 0.0, steps), axis=0)
-        path = pos + minimum_jerk((tk - bounds[k]) / dur)[:, None] * (landing - pos) if dur > 0 else np.tile(landing, (tk.size, 1))
+        drift = np.cumsum(np.where(moving[:, None], 0.0, step * rng.standard_normal((tk.size, 2))), axis=0)
+        path = pos + minimum_jerk((tk - bounds[k]) / dur)[:, None] * (landing - pos) if dur > 0 else np.tile(pos, (tk.size, 1))
         gaze[sel] = path + drift
-        still = ~moving
-        if still.any():
-            fixations.append({"start_s": float(tk[still][0]), "end_s": float(tk[still][-1]), "label": label,
-                              "x": float(gaze[sel][still, 0].mean()), "y": float(gaze[sel][still, 1].mean())})
-        pos = gaze[sel][-1] if tk.size else pos
+        still = sel[~moving]
+        if still.size and move is None and spans:  # no saccade: the fixation goes on
+            spans[-1][1] = int(still[-1])
+        elif still.size:
+            spans.append([int(still[0]), int(still[-1]), "start" if k == 0 else plan[k - 1][1]])
+        pos = gaze[sel[-1]] if sel.size else pos
+    fixations = [{"start_s": float(t[a]), "end_s": float(t[b]), "label": label,
+                  "x": float(gaze[a:b + 1, 0].mean()), "y": float(gaze[a:b + 1, 1].mean())} for a, b, label in spans]
     return gaze, fixations
 
 
