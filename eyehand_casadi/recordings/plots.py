@@ -38,7 +38,14 @@ def _overlay_plan(ax, model: dict):
     ax.plot(g[:, 0], g[:, 1], "k--", lw=1.0, zorder=6, label="model plan, gaze")
     for f in model["fixations"]:
         ax.plot(f["x"], f["y"], "ko", ms=4, zorder=7)
-    ax.legend(loc="upper left", fontsize=6, framealpha=0.8)
+    _frame(ax)
+
+
+def _frame(ax):
+    """The task's part of the scene, the legend below the hands' starts (y < 0: off the scene)."""
+    ax.set_xlim(0.1, 0.9)
+    ax.set_ylim(-0.3, 1.0)
+    ax.legend(loc="lower center", fontsize=5.5, ncol=2, framealpha=0.85)
 
 
 def _plan_panel(ax, model: dict, cfg: dict, title: str):
@@ -48,7 +55,8 @@ def _plan_panel(ax, model: dict, cfg: dict, title: str):
     for i, f in enumerate(model["fixations"]):
         ax.plot(f["x"], f["y"], "o", color="k", ms=5, zorder=7)
         ax.annotate(str(i + 1), (f["x"], f["y"]), xytext=(4, 4), textcoords="offset points", fontsize=7)
-    ax.plot(model["gaze"][:, 0], model["gaze"][:, 1], "k--", lw=1.0, zorder=6)
+    ax.plot(model["gaze"][:, 0], model["gaze"][:, 1], "k--", lw=1.0, zorder=6, label="model plan, gaze")
+    _frame(ax)
 
 
 def _lead_panel(ax, crit: dict):
