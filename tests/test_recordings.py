@@ -251,3 +251,33 @@ def test_lead_intervals_cover_the_true_difference(plan, m0, settings):
     for gate, k in out["covered"].items():
         assert k / out["sets"] >= 0.90, (gate, out)
         assert wilson_interval(k, out["sets"])[0] > 0.85, (gate, out)
+
+
+# ------------------------------------------------------------------------------------------------
+# The documented example (docs/data.md, README "Comparing with human trials")
+# ------------------------------------------------------------------------------------------------
+def _block(text: str, name: str) -> str:
+    return text.split(f"<!-- {name}:begin -->\n", 1)[1].split(f"<!-- {name}:end -->", 1)[0]
+
+
+def test_the_documented_example_runs_and_its_table_is_current(tmp_path):
+    """docs/data.md's commands (check, compare) run on the shipped example in a copy of the
+    clone's examples/ and configs/; the table they write is the one the page shows, and the figure
+    is written."""
+    import shlex
+    import subprocess
+    import sys
+
+    doc = (ROOT / "docs" / "data.md").read_text()
+    assert "docs/data.md" in (ROOT / "README.md").read_text()
+    for name in ("examples", "configs"):
+        shutil.copytree(ROOT / name, tmp_path / name, symlinks=False)
+    commands = [shlex.split(line) for line in _block(doc, "data-example").splitlines() if "eyehand-data" in line]
+    assert [c[1] for c in commands] == ["check", "compare"]
+    for cmd in commands:
+        run = subprocess.run([sys.executable, "-m", "eyehand_casadi.cli_data", *cmd[1:]], cwd=tmp_path,
+                             capture_output=True, text=True, timeout=600)
+        assert run.returncode == 0, run.stderr
+    out = tmp_path / "runs" / "data_comparison"
+    assert (out / "figure_default.png").stat().st_size > 10_000
+    assert (out / "data_comparison.md").read_text().strip() == _block(doc, "data-table").strip()
