@@ -237,7 +237,7 @@ SCHEMA: dict[str, Any] = {
         "rate_tolerance": between(0.0, 0.5, "a fraction of a sampling period"),
         "scene_margin": between(0.0, 10.0, "a length in scene widths"),
         "bootstrap": Field("int", lambda n: 10 <= n <= 1_000_000, "an integer from 10 to 1000000"),
-        "confidence": Field("float", lambda x: 0.5 <= x < 1, "a probability in [0.5, 1)"),
+        "confidence": Field("float", lambda x: 0 < x < 1, "a probability in (0, 1)"),
     },
     "codegen": {
         "enabled": Field("bool"),
