@@ -281,3 +281,24 @@ def test_the_documented_example_runs_and_its_table_is_current(tmp_path):
     out = tmp_path / "runs" / "data_comparison"
     assert (out / "figure_default.png").stat().st_size > 10_000
     assert (out / "data_comparison.md").read_text().strip() == _block(doc, "data-table").strip()
+
+
+def test_closed_loop_trials_go_through_the_same_path(plan, tmp_path, capsys):
+    """--simulate: an eyehand-simulate directory's belief trials (here the plan itself, five times,
+    with hand jitter below the threshold) are analysed like the data: the plan's order and leads."""
+    sim = tmp_path / "sim"
+    sim.mkdir()
+    shutil.copy(MODEL_RUN / "config.yaml", sim / "config.yaml")
+    rng = np.random.default_rng(0)
+    states = np.repeat(plan["mean"][None], 5, axis=0)
+    states[:, :, :4] += 1e-4 * rng.standard_normal(states[:, :, :4].shape)
+    np.savez(sim / "trials.npz", t=plan["t"], belief_true_states=states)
+    out = tmp_path / "cmp"
+    assert data_main(["compare", "--data", str(EXAMPLE), "--run", str(MODEL_RUN), "--simulate", str(sim),
+                      "--out", str(out), "--set", "recordings.bootstrap=50"]) == 0
+    report = __import__("json").loads((out / "data_comparison.json").read_text())
+    loop, model = report["scenes"]["default"]["closed_loop"], report["scenes"]["default"]["model"]
+    assert loop["orders"] == {"right_gate > left_gate > target": 5}
+    for gate in ("left", "right"):
+        assert loop["lead_mean_s"][gate] == pytest.approx(model["gaze_lead_s"][gate]["lead_s"], abs=0.003)
+    assert "Closed loop (5 trials" in (out / "data_comparison.md").read_text()

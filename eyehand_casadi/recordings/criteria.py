@@ -94,6 +94,10 @@ def _model_fixation(model, label):
     return np.mean(xy, axis=0) if xy else None
 
 
+def _centre(means: np.ndarray):
+    return np.nanmean(means, axis=0).tolist() if np.isfinite(means).any() else None
+
+
 def location_criterion(trials, model, settings, rng) -> dict:
     subjects = np.array([r["subject"] for r in trials])
     out = {}
@@ -111,6 +115,7 @@ def location_criterion(trials, model, settings, rng) -> dict:
             entry["distance"] = dist(np.arange(len(trials)))
             entry["distance_ci"] = _boot(dist, subjects, settings, rng)
             entry["per_subject"] = {s: dist(np.flatnonzero(subjects == s)) for s in dict.fromkeys(subjects.tolist())}
+            entry["per_subject_centre"] = {s: _centre(means[subjects == s]) for s in dict.fromkeys(subjects.tolist())}
         out[label] = entry
     return out
 

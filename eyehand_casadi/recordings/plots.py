@@ -59,6 +59,14 @@ def _plan_panel(ax, model: dict, cfg: dict, title: str):
     _frame(ax)
 
 
+def _hand_note(ax, crit: dict):
+    """Criterion 2 in numbers, under the data panel's title."""
+    h = crit["hands"]
+    ax.set_title(ax.get_title() + "\n2. hand paths, RMS distance to the plan (trials' SD): " + ", ".join(
+        f"{side} {h[k]['rms_distance']:.3f} ({h[k]['trial_sd']:.3f})" for k, side in (("hand1", "left"), ("hand2", "right"))),
+        fontsize=8)
+
+
 def _lead_panel(ax, crit: dict):
     for j, gate in enumerate(("right", "left")):
         e = crit["leads"][gate]
@@ -104,6 +112,7 @@ def plot_comparison(s: dict, meta, cfg: dict, path, formats=("png",)) -> list[st
     draw_figure2_panel(ax, figure2_panel(s["_trials"], model["t"], scene(cfg).initial_mean(),
                                          f"(a) {tag}: {len(s['subjects'])} subjects, {s['trials']} trials, scene {s['scene']}"), half)
     _overlay_plan(ax, model)
+    _hand_note(ax, s["criteria"])
     ax.set_ylabel("y (scene widths)")
     ax = fig.add_subplot(1, 4, 2)
     if s.get("_closed_loop"):
