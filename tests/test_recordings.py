@@ -302,3 +302,42 @@ def test_closed_loop_trials_go_through_the_same_path(plan, tmp_path, capsys):
     for gate in ("left", "right"):
         assert loop["lead_mean_s"][gate] == pytest.approx(model["gaze_lead_s"][gate]["lead_s"], abs=0.003)
     assert "Closed loop (5 trials" in (out / "data_comparison.md").read_text()
+
+
+def _random_plan(rng, m0, tau=0.02, n=150):
+    """A model-like trajectory (the solution contract: t, mean) with random timing: straight
+    minimum-jerk hands, the gaze jumping in 1-3 steps to the right gate, the left gate, the target."""
+    t = np.arange(n + 1) * tau
+    mean = np.tile(m0, (n + 1, 1))
+    for i in (0, 2):
+        s = synthetic.minimum_jerk(t / rng.uniform(2.5, 3.0))
+        mean[:, i:i + 2] = m0[i:i + 2] + s[:, None] * (m0[7:9] - m0[i:i + 2])
+    points = [0.5 * (m0[13:15] + m0[15:17]), 0.5 * (m0[9:11] + m0[11:13]), m0[7:9]]
+    jumps = np.sort(rng.choice(np.arange(5, 140, 8), size=3, replace=False))
+    gaze = np.tile(m0[4:6], (n + 1, 1))
+    for k, p in zip(jumps, points):
+        steps = int(rng.integers(1, 4))
+        for j in range(steps + 1):
+            gaze[k + j:] = gaze[k - 1] + (j / steps) * (p - gaze[k - 1])
+    mean[:, 4:6] = gaze
+    return {"t": t, "mean": mean}
+
+
+def test_random_model_like_trajectories_through_both_analyses(m0, settings):
+    """Twenty model-like trajectories with random saccade times and 1-3 step saccades: the data
+    path at 500 Hz gives the plan analysis's order and, wherever it finds a lead, the same lead
+    within 3 tracker samples."""
+    meta = read_metadata(EXAMPLE)
+    rng = np.random.default_rng(7)
+    compared = 0
+    for _ in range(20):
+        sol = _random_plan(rng, m0)
+        planned, got = analyse(sol), model_result(sol["t"], sol["mean"], m0, meta, settings)
+        assert got["fixation_order"] == planned["fixation_order"]
+        for gate in ("left", "right"):
+            a, b = planned["gaze_lead_s"][gate]["lead_s"], got["gaze_lead_s"][gate]["lead_s"]
+            assert (a is None) == (b is None)
+            if a is not None:
+                compared += 1
+                assert abs(a - b) <= 3 / meta.sampling_rate_hz + 1e-9
+    assert compared >= 20
