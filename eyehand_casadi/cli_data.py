@@ -10,12 +10,11 @@ Exit codes: 0 success, 2 a mistake in the data, the config or the command line (
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-from pathlib import Path
 
 from .cli import EXIT_OK, _Parser, _run
 from .config import apply_overrides, load_config
+from .errors import ConfigError
 
 HELP = __doc__.split("\n\n", 1)[1]
 
@@ -25,56 +24,43 @@ def _config(args) -> dict:
 
 
 def _check(args) -> int:
-    from .recordings.check import check_data, summary_lines
+    from .pipeline.data import run_check
+    from .recordings.check import summary_lines
 
-    _, _, _, summary = check_data(args.data, _config(args)["recordings"])
-    print("\n".join(summary_lines(summary)))
+    print("\n".join(summary_lines(run_check(args.data, _config(args)))))
     return EXIT_OK
 
 
 def _compare(args) -> int:
-    from .recordings.compare import run_compare
+    from .pipeline.data import COMPARISON_JSON, COMPARISON_TABLE, run_compare
     from .recordings.table import comparison_table
 
     report = run_compare(args.data, args.run, args.out, _config(args), simulate=args.simulate, overwrite=args.overwrite)
     print(comparison_table(report))
-    print(f"written: {args.out}/data_comparison.json, data_comparison.md, " + ", ".join(f for v in report["figures"].values() for f in v))
+    print(f"written: {args.out}/{COMPARISON_JSON}, {COMPARISON_TABLE}, " + ", ".join(f for v in report["figures"].values() for f in v))
     return EXIT_OK
 
 
-def _synthesize(args) -> int:
-    import yaml
-
-    from .config import ConfigError, scene
-    from .io import RunDirectory, write_json_atomic
-    from .recordings.format import METADATA_NAME, metadata_tree
-    from .recordings.read import write_samples
-    from .recordings.synthetic import EXAMPLE_SCREEN, synthesize
-
+def _scene_files(items: list[str] | None) -> dict[str, str]:
+    """--scene NAME=CONFIG (repeatable) as {name: config file}."""
     scenes = {}
-    for item in args.scene or ["default=configs/default.yaml"]:
+    for item in items or ["default=configs/default.yaml"]:
         name, sep, path = item.partition("=")
         if not sep or not name or not path:
             raise ConfigError(f"--scene: expected NAME=CONFIG, got {item!r}")
-        scenes[name] = (path, scene(load_config(path)).initial_mean())
-    df, truth = synthesize({k: v[1] for k, v in scenes.items()}, args.subjects, args.trials, args.rate, args.seed)
-    directory = RunDirectory(args.out, overwrite=args.overwrite)
-    staging = directory.stage()
-    try:
-        samples = f"synthetic_samples.{args.format}"
-        write_samples(df, staging / samples)
-        rel = {k: os.path.relpath(os.path.abspath(v[0]), os.path.abspath(args.out)) for k, v in scenes.items()}
-        meta = metadata_tree(args.rate, samples, EXAMPLE_SCREEN, rel, synthetic=True,
-                             description=f"SYNTHETIC recordings of eyehand-data synthesize (seed {args.seed}): a scripted "
-                                         "agent, not human subjects and not the model")
-        (staging / METADATA_NAME).write_text(yaml.safe_dump(meta, sort_keys=False))
-        write_json_atomic(staging / "synthetic_truth.json", truth)
-        directory.publish()
-    except BaseException:
-        directory.discard()
-        raise
-    print(f"written: {args.out}/{METADATA_NAME}, {samples} ({len(df)} samples, {args.subjects} subjects x "
-          f"{args.trials} trials x {len(scenes)} scenes, synthetic), synthetic_truth.json")
+        scenes[name] = path
+    return scenes
+
+
+def _synthesize(args) -> int:
+    from .pipeline.data import SYNTHETIC_TRUTH, run_synthesize
+    from .recordings.format import METADATA_NAME
+
+    scenes = _scene_files(args.scene)
+    written = run_synthesize(args.out, scenes, args.subjects, args.trials, args.rate, args.seed, args.format,
+                             args.overwrite)
+    print(f"written: {args.out}/{METADATA_NAME}, {written['samples']} ({written['rows']} samples, {args.subjects} subjects x "
+          f"{args.trials} trials x {len(scenes)} scenes, synthetic), {SYNTHETIC_TRUTH}")
     return EXIT_OK
 
 

@@ -10,13 +10,16 @@ Wilson interval of that coverage.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
-from eyehand_casadi.config import load_config, read_solution, scene
+from eyehand_casadi.config import load_config
+from eyehand_casadi.pipeline.settings import recording_settings, scene
 from eyehand_casadi.recordings.compare import model_result
 from eyehand_casadi.recordings.format import read_metadata
 from eyehand_casadi.recordings.validation import lead_interval_coverage
+from eyehand_casadi.runs import read_solution
 from eyehand_casadi.simulation.outcomes import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,7 +31,7 @@ def coverage(sets: int, subjects: int, trials: int, rate: float, bootstrap: int,
     cfg = load_config(run / "config.yaml")
     sol = read_solution(run / "solution.npz", "run", {}, ("t", "mean"))
     meta = read_metadata(ROOT / "examples" / "synthetic_subjects")
-    settings = {**load_config(None)["recordings"], "bootstrap": bootstrap}
+    settings = dataclasses.replace(recording_settings(load_config(None)), bootstrap=bootstrap)
     m0 = scene(cfg).initial_mean()
     meta = type(meta)(**{**meta.__dict__, "sampling_rate_hz": rate})
     model = model_result(sol["t"], sol["mean"], m0, meta, settings)

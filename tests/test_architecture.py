@@ -181,9 +181,10 @@ def _packaged_yaml() -> dict:
 def test_model_and_scene_values_live_only_in_the_yaml():
     from eyehand_casadi.config import load_config
     from eyehand_casadi.model.parameters import ModelParameters, Scene
-    from eyehand_casadi.pipeline.settings import model_parameters, scene
+    from eyehand_casadi.pipeline.settings import model_parameters, recording_settings, scene
+    from eyehand_casadi.recordings.settings import RecordingSettings, SceneSettings
 
-    for cls in (ModelParameters, Scene):
+    for cls in (ModelParameters, Scene, RecordingSettings, SceneSettings):
         with_default = [f.name for f in dataclasses.fields(cls)
                         if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING]
         assert with_default == [], f"{cls.__name__} fields with a second default: {with_default}"
@@ -194,6 +195,7 @@ def test_model_and_scene_values_live_only_in_the_yaml():
         for key, value in raw[section].items():
             assert getattr(params, key) == (pytest.approx(value) if isinstance(value, float) else value), key
     assert scene(cfg).k0 == raw["scene"]["k0"]
+    assert dataclasses.asdict(recording_settings(cfg)) == raw["recordings"]
 
 
 def test_solver_and_codegen_defaults_are_defined_once():
@@ -291,15 +293,20 @@ FLOORS = {
     "solvers": 4,
     "config": 5, "search": 5,
     "simulation": 6,
-    "pipeline": 7,
-    "sweep": 8, "api": 8,
-    "cli": 9,
-    "": 10,  # the package's __init__: the API's names, imported on first use
+    "recordings": 7,  # data and analysis: human (or synthetic) trials beside the model
+    "pipeline": 8,
+    "sweep": 9, "api": 9,
+    "cli": 10,
+    "cli_data": 11,  # eyehand-data: on the CLI's parser, exit codes and error policy (cli._run)
+    "": 12,  # the package's __init__: the API's names, imported on first use
 }
 # Rooms a room must not import even when they lie below it.
 FORBIDDEN = {"solvers": {"model", "problem", "guesses", "ocp", "search", "config", "runs"},
              "config": {"simulation", "search", "executors", "pipeline"},
-             "runs": {"config", "pipeline"}}
+             "runs": {"config", "pipeline"},
+             # the data's analysis takes typed objects: the configs and run directories are read by
+             # its workflow (pipeline.data)
+             "recordings": {"config", "runs"}}
 # Modules held to a lower floor than their room: the config's schema and checks know only the
 # lowest floors (choice lists, the model's names, the guesses' tokens), nothing of the solvers.
 MODULE_FLOORS = {"eyehand_casadi.config.schema": 3, "eyehand_casadi.config.fields": 4}
@@ -338,7 +345,7 @@ def test_no_module_is_longer_than_a_few_hundred_lines():
 # Measured limits
 # ------------------------------------------------------------------------------------------------
 CONFIG_SECTIONS = ("seed", "horizon", "belief", "model", "cost", "scene", "prior", "solver", "nlp", "compare",
-                   "search", "simulate", "world", "codegen", "output")
+                   "search", "simulate", "world", "recordings", "codegen", "output")
 # Where a config mapping is read: its own package (schema, loading) and the typed border.
 CONFIG_READERS = ("eyehand_casadi.config", "eyehand_casadi.pipeline.settings")
 

@@ -5,6 +5,7 @@ plan analysis, and the coverage of the comparison's intervals.
 The data are synthetic (recordings.synthetic: a scripted agent, not the model)."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 from pathlib import Path
@@ -16,10 +17,12 @@ import yaml
 
 from eyehand_casadi.analysis import analyse
 from eyehand_casadi.cli_data import data_main
-from eyehand_casadi.config import load_config, read_solution, scene
+from eyehand_casadi.config import load_config
+from eyehand_casadi.pipeline.settings import recording_settings, scene
 from eyehand_casadi.recordings import events, synthetic
 from eyehand_casadi.recordings.compare import model_result
 from eyehand_casadi.recordings.format import read_metadata
+from eyehand_casadi.runs import read_solution
 from eyehand_casadi.simulation.outcomes import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,7 +32,7 @@ MODEL_RUN = ROOT / "examples" / "model_default"
 
 @pytest.fixture(scope="module")
 def settings():
-    return load_config(None)["recordings"]
+    return recording_settings(load_config(None))
 
 
 @pytest.fixture(scope="module")
@@ -211,7 +214,7 @@ def test_blinks_leave_order_and_leads_unchanged(detection, lag_s, m0, settings):
     df, truth = synthetic.synthesize({"default": m0}, 3, 4, rate, seed=4,
                                      population=synthetic.Population(blinks_per_s=1.0))
     assert df["gaze_x"].isna().sum() > 0
-    for tr, got in _analysed(df, truth, m0, {**settings, "detection": detection}, rate):
+    for tr, got in _analysed(df, truth, m0, dataclasses.replace(settings, detection=detection), rate):
         assert got["fixation_order"] == tr["fixation_order"]
         for gate in ("left", "right"):
             error = got["gaze_lead_s"][gate]["lead_s"] - tr["gaze_lead_s"][gate]["lead_s"]

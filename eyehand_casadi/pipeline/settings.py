@@ -1,9 +1,10 @@
 """The typed border: a resolved config (config.load_config) turned into the typed objects every
 workflow runs on, once (`run_settings`): the model's parameters and scene, the horizon, the
 solvers' options (DDPOptions, NLPOptions, CodegenOptions), the search's (SearchOptions), the
-closed loop's (SimulateSettings), the outputs'.  Nothing below this module reads the config
-mapping; the mapping itself rides along in `RunSettings.config` only to be written as
-config.yaml and to name the keys that differ from the defaults.
+closed loop's (SimulateSettings), the outputs', and the data path's (RecordingSettings,
+SceneSettings).  Nothing below this module reads the config mapping; the mapping itself rides
+along in `RunSettings.config` only to be written as config.yaml and to name the keys that differ
+from the defaults.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ from ..errors import ConfigError
 from ..codegen import CodegenOptions
 from ..executors import resolve_workers
 from ..model.parameters import ModelParameters, Scene
+from ..recordings.settings import RecordingSettings, SceneSettings
 from ..runs import read_init_controls
 from ..search import SearchOptions
 from ..solvers.common import DDPOptions
@@ -42,6 +44,21 @@ def scene(cfg: dict) -> Scene:
         prior_target_variance=pr["target_variance"], prior_obstacle_variance=pr["obstacle_variance"],
         prior_gate_offset_variance=pr["gate_offset_variance"], prior_scene_offset_variance=pr["scene_offset_variance"],
     )
+
+
+def scene_settings(cfg: dict) -> SceneSettings:
+    """A scene config as the data path reads it: its Scene, scene.obstacle_size, horizon.N."""
+    return SceneSettings(scene(cfg), cfg["scene"]["obstacle_size"], cfg["horizon"]["N"])
+
+
+def recording_settings(cfg: dict) -> RecordingSettings:
+    """The config's `recordings` section as RecordingSettings (eyehand-data)."""
+    return RecordingSettings(**cfg["recordings"])
+
+
+def config_seed(cfg: dict) -> int:
+    """The config's seed (eyehand-data's bootstrap; a run's settings carry it as RunSettings.seed)."""
+    return cfg["seed"]
 
 
 def ddp_options(cfg: dict, method: str | None = None) -> DDPOptions:

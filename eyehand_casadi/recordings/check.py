@@ -10,14 +10,21 @@ missing positions (NaN: blinks, a lost hand) and dropped samples (an interval of
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pandas as pd
 
-from eyehand_casadi.config import ConfigError, load_config
+from eyehand_casadi.errors import ConfigError
 
 from .format import GAZE_COLUMNS, HAND_COLUMNS, POSITION_COLUMNS, DataError, Metadata, read_metadata
 from .read import read_samples
+from .settings import RecordingSettings, SceneSettings
+
+# A scene config file read into its SceneSettings (a ConfigError if it does not load):
+# pipeline.data.load_scene, the one reader of config files on the data path.
+SceneLoader = Callable[[Path], SceneSettings]
 
 
 @dataclass(frozen=True)
@@ -63,19 +70,19 @@ def _typed(df: pd.DataFrame, where: str) -> pd.DataFrame:
     return out
 
 
-def _check_scenes(df: pd.DataFrame, meta: Metadata, where: str) -> dict[str, dict]:
+def _check_scenes(df: pd.DataFrame, meta: Metadata, load_scene: SceneLoader, where: str) -> dict[str, SceneSettings]:
     rows = np.arange(1, len(df) + 1)
     bad = _first_bad(~df["scene"].isin(list(meta.scenes)).to_numpy(), rows)
     if bad is not None:
         raise DataError(f"{where}: row {bad}: column scene: {df['scene'].iloc[bad - 1]!r} is not a scene of "
                         f"{meta.path.name} (scenes: {', '.join(meta.scenes)})")
-    configs = {}
+    scenes = {}
     for name in sorted(set(df["scene"])):
         try:
-            configs[name] = load_config(meta.scenes[name])
+            scenes[name] = load_scene(meta.scenes[name])
         except ConfigError as e:
             raise DataError(f"{meta.path}: scenes.{name}: {e}")
-    return configs
+    return scenes
 
 
 def _check_trial(g: pd.DataFrame, rate: float, tolerance: float, margin: float, where: str) -> dict:
@@ -123,25 +130,25 @@ def _gaps(g: pd.DataFrame, whole: np.ndarray, rate: float) -> dict:
     return out
 
 
-def check_data(data, settings: dict) -> tuple[Metadata, list[Trial], dict, dict]:
-    """Validate a data set (its directory or metadata file); returns (metadata, trials, scene
-    configs by name, report).  settings: the config's `recordings` section."""
+def check_data(data, settings: RecordingSettings, load_scene: SceneLoader) -> tuple[Metadata, list[Trial], dict, dict]:
+    """Validate a data set (its directory or metadata file); returns (metadata, trials, the
+    scenes by name (SceneSettings, each config read by `load_scene`), report)."""
     meta = read_metadata(data)
     where = str(meta.samples)
     df = _typed(read_samples(meta.samples), where)
-    configs = _check_scenes(df, meta, where)
+    scenes = _check_scenes(df, meta, load_scene, where)
     trials, report = [], []
     for (sub, tr), g in df.groupby(["subject", "trial"], sort=False):
-        report.append(_check_trial(g, meta.sampling_rate_hz, settings["rate_tolerance"], settings["scene_margin"], where))
+        report.append(_check_trial(g, meta.sampling_rate_hz, settings.rate_tolerance, settings.scene_margin, where))
         hands = {h: g[list(c)].to_numpy() for h, c in HAND_COLUMNS.items()}
         trials.append(Trial(str(sub), int(tr), g["scene"].iloc[0], g["t"].to_numpy() - g["t"].iloc[0],
                             g[list(GAZE_COLUMNS)].to_numpy(), hands))
     summary = {"data": str(meta.path), "synthetic": meta.synthetic, "samples": int(len(df)),
-               "subjects": sorted(set(df["subject"])), "trials": len(trials), "scenes": sorted(configs),
+               "subjects": sorted(set(df["subject"])), "trials": len(trials), "scenes": sorted(scenes),
                "sampling_rate_hz": meta.sampling_rate_hz,
                "gaps": sum(len(r["gaps"]) for r in report), "dropped_samples": sum(r["dropped_samples"] for r in report),
                "per_trial": report}
-    return meta, trials, configs, summary
+    return meta, trials, scenes, summary
 
 
 def summary_lines(summary: dict) -> list[str]:

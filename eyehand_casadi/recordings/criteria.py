@@ -29,6 +29,8 @@ from eyehand_casadi.analysis.metrics import GATE_NAMES, HANDS, merge_consecutive
 from eyehand_casadi.analysis.trial_plots import cluster_ellipse
 from eyehand_casadi.simulation.outcomes import wilson_interval
 
+from .settings import RecordingSettings
+
 ELEMENTS = ("right_gate", "left_gate", "target")
 
 
@@ -56,9 +58,9 @@ def percentile_interval(values, confidence: float) -> list[float]:
     return [float(np.quantile(v, a)), float(np.quantile(v, 1 - a))]
 
 
-def _boot(stat, subjects, settings, rng) -> list[float]:
-    return percentile_interval([stat(i) for i in two_stage_indices(subjects, rng, settings["bootstrap"])],
-                               settings["confidence"])
+def _boot(stat, subjects, settings: RecordingSettings, rng) -> list[float]:
+    return percentile_interval([stat(i) for i in two_stage_indices(subjects, rng, settings.bootstrap)],
+                               settings.confidence)
 
 
 def order_criterion(trials: list[dict], model: dict, confidence: float) -> dict:
@@ -194,10 +196,10 @@ def lead_criterion(trials, model, settings, rng) -> dict:
     return out
 
 
-def criteria(trials: list[dict], model: dict, settings: dict, seed: int) -> dict:
+def criteria(trials: list[dict], model: dict, settings: RecordingSettings, seed: int) -> dict:
     """All three criteria of one scene (see the module docstring); the same seed, the same intervals."""
     rng = np.random.default_rng(seed)
-    return {"order": order_criterion(trials, model, settings["confidence"]),
+    return {"order": order_criterion(trials, model, settings.confidence),
             "locations": location_criterion(trials, model, settings, rng),
             "hands": hand_criterion(trials, model, settings, rng),
             "leads": lead_criterion(trials, model, settings, rng)}

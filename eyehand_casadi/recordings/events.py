@@ -24,6 +24,7 @@ from eyehand_casadi.analysis import metrics
 from eyehand_casadi.model import layout
 
 from .format import Screen
+from .settings import RecordingSettings
 
 
 def to_degrees(xy: np.ndarray, screen: Screen) -> np.ndarray:
@@ -39,7 +40,7 @@ def _onsets_offsets(events) -> tuple[np.ndarray, np.ndarray]:
     return frame["onset"].to_numpy().astype(int), frame["offset"].to_numpy().astype(int)
 
 
-def detect_fixations(t: np.ndarray, gaze: np.ndarray, screen: Screen, rate_hz: float, settings: dict) -> list[dict]:
+def detect_fixations(t: np.ndarray, gaze: np.ndarray, screen: Screen, rate_hz: float, settings: RecordingSettings) -> list[dict]:
     """Fixations of one trial's gaze (n, 2) in scene units sampled at rate_hz (see the module
     docstring): [{start_index, end_index, start_s, end_s, duration_s, x, y}] in time order."""
     from pymovements.events.detection import idt, ivt
@@ -48,14 +49,14 @@ def detect_fixations(t: np.ndarray, gaze: np.ndarray, screen: Screen, rate_hz: f
     deg = to_degrees(gaze, screen)
     index = np.arange(t.size, dtype=np.int64)
     # pymovements' durations are in the units of `timesteps` (here sample indices), as an int
-    min_samples = int(math.ceil(settings["min_fixation_s"] * rate_hz - 1e-9))
-    if settings["detection"] == "ivt":
-        vel = pos2vel(deg, sampling_rate=rate_hz, method=settings["velocity_method"])
+    min_samples = int(math.ceil(settings.min_fixation_s * rate_hz - 1e-9))
+    if settings.detection == "ivt":
+        vel = pos2vel(deg, sampling_rate=rate_hz, method=settings.velocity_method)
         events = ivt(velocities=vel, timesteps=index, minimum_duration=min_samples,
-                     velocity_threshold=settings["velocity_threshold_deg_s"])
+                     velocity_threshold=settings.velocity_threshold_deg_s)
     else:
         events = idt(positions=deg, timesteps=index, minimum_duration=min_samples,
-                     dispersion_threshold=settings["dispersion_threshold_deg"])
+                     dispersion_threshold=settings.dispersion_threshold_deg)
     out = []
     for a, b in zip(*_onsets_offsets(events)):
         pos = np.nanmean(gaze[a:b + 1], axis=0)
@@ -85,7 +86,7 @@ def state_trace(t: np.ndarray, gaze: np.ndarray, hands: dict, initial_mean: np.n
     return mean
 
 
-def analyse_trial(t, gaze, hands, initial_mean, screen: Screen, rate_hz: float, settings: dict) -> dict:
+def analyse_trial(t, gaze, hands, initial_mean, screen: Screen, rate_hz: float, settings: RecordingSettings) -> dict:
     """Fixations (labelled), order and gate leads of one trial (see the module docstring)."""
     t = np.asarray(t, dtype=float)
     points = metrics.scene_points(np.asarray(initial_mean, dtype=float)[None, :])

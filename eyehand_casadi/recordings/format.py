@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from eyehand_casadi.config import ConfigError
+from eyehand_casadi.errors import ConfigError
 
 FORMAT = "eyehand-trials/1"
 METADATA_NAME = "metadata.yaml"

@@ -14,10 +14,10 @@ import numpy as np
 
 from eyehand_casadi.analysis.plots import HAND_COLOURS, new_figure, save_figure
 from eyehand_casadi.analysis.trial_plots import draw_figure2_panel
-from eyehand_casadi.config import scene
 from eyehand_casadi.model import layout
 
 from .criteria import hand_paths
+from .settings import SceneSettings
 
 
 def figure2_panel(results: list[dict], t_grid, initial_mean, title: str) -> dict:
@@ -48,10 +48,10 @@ def _frame(ax):
     ax.legend(loc="lower center", fontsize=5.5, ncol=2, framealpha=0.85)
 
 
-def _plan_panel(ax, model: dict, cfg: dict, title: str):
-    panel = figure2_panel([model], model["t"], scene(cfg).initial_mean(), title)
+def _plan_panel(ax, model: dict, sc: SceneSettings, title: str):
+    panel = figure2_panel([model], model["t"], sc.initial_mean(), title)
     draw_figure2_panel(ax, {**panel, "fixation_xy": np.zeros((0, 2)), "fixation_label": np.array([], str)},
-                       cfg["scene"]["obstacle_size"])
+                       sc.obstacle_size)
     for i, f in enumerate(model["fixations"]):
         ax.plot(f["x"], f["y"], "o", color="k", ms=5, zorder=7)
         ax.annotate(str(i + 1), (f["x"], f["y"]), xytext=(4, 4), textcoords="offset points", fontsize=7)
@@ -103,24 +103,24 @@ def _order_panel(ax, crit: dict):
     ax.set_title("1. order: " + " > ".join(x.replace("_gate", "") for x in o["model_order"]), fontsize=9)
 
 
-def plot_comparison(s: dict, meta, cfg: dict, path, formats=("png",)) -> list[str]:
+def plot_comparison(s: dict, meta, sc: SceneSettings, path, formats=("png",)) -> list[str]:
     """The figure of one scene's comparison (see the module docstring); returns the paths written."""
     tag = "synthetic data" if meta.synthetic else "data"
-    model, half = s["_model"], cfg["scene"]["obstacle_size"]
+    model, half = s["_model"], sc.obstacle_size
     fig = new_figure((21.0, 5.8))
     ax = fig.add_subplot(1, 4, 1)
-    draw_figure2_panel(ax, figure2_panel(s["_trials"], model["t"], scene(cfg).initial_mean(),
+    draw_figure2_panel(ax, figure2_panel(s["_trials"], model["t"], sc.initial_mean(),
                                          f"(a) {tag}: {len(s['subjects'])} subjects, {s['trials']} trials, scene {s['scene']}"), half)
     _overlay_plan(ax, model)
     _hand_note(ax, s["criteria"])
     ax.set_ylabel("y (scene widths)")
     ax = fig.add_subplot(1, 4, 2)
     if s.get("_closed_loop"):
-        draw_figure2_panel(ax, figure2_panel(s["_closed_loop"], model["t"], scene(cfg).initial_mean(),
+        draw_figure2_panel(ax, figure2_panel(s["_closed_loop"], model["t"], sc.initial_mean(),
                                              f"(b) model: {len(s['_closed_loop'])} closed-loop trials"), half)
         _overlay_plan(ax, model)
     else:
-        _plan_panel(ax, model, cfg, "(b) model: the plan (fixations numbered)")
+        _plan_panel(ax, model, sc, "(b) model: the plan (fixations numbered)")
     _lead_panel(fig.add_subplot(1, 4, 3), s["criteria"])
     _order_panel(fig.add_subplot(1, 4, 4), s["criteria"])
     return save_figure(fig, path, formats)

@@ -12,10 +12,11 @@ from eyehand_casadi.analysis.metrics import GATE_NAMES
 
 from .criteria import lead_criterion
 from .events import analyse_trial
+from .settings import RecordingSettings
 from .synthetic import EXAMPLE_SCREEN, Population, _subject, synthetic_trial, with_leads
 
 
-def synthetic_results(initial_mean, pop: Population, subjects: int, trials: int, rate_hz: float, settings: dict,
+def synthetic_results(initial_mean, pop: Population, subjects: int, trials: int, rate_hz: float, settings: RecordingSettings,
                       rng: np.random.Generator) -> list[dict]:
     """Trial results (events.analyse_trial plus subject) of one synthetic data set."""
     out = []
@@ -32,7 +33,7 @@ def synthetic_results(initial_mean, pop: Population, subjects: int, trials: int,
 
 
 def lead_interval_coverage(initial_mean, model: dict, difference_s: dict, sets: int, subjects: int, trials: int,
-                           rate_hz: float, settings: dict, seed: int) -> dict:
+                           rate_hz: float, settings: RecordingSettings, seed: int) -> dict:
     """Per gate: how many of `sets` data sets' lead-difference intervals cover the true difference.
 
     model: a trial result of the model (its gaze_lead_s); difference_s: {gate: the population's
