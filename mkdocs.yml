@@ -53,6 +53,7 @@ nav:
       - Outputs: outputs.md
       - Comparing solvers: compare.md
       - Closed loop: closed-loop.md
+      - Comparing with human trials: data.md
       - Sweeps: sweeps.md
       - Code generation: codegen.md
   - The model:

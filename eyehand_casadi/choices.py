@@ -10,3 +10,5 @@ NLP_SOLVERS = ("ipopt", "fatrop")         # multiple-shooting NLP solvers
 SOLVERS = METHODS + NLP_SOLVERS           # every local solver of the package
 EXECUTORS = ("local", "dask")             # where the search's starts and the trials run
 POLICIES = ("open_loop", "feedback", "replan")  # how a plan is executed in the closed loop
+DETECTIONS = ("ivt", "idt")              # eyehand-data's fixation detectors (pymovements' names)
+VELOCITY_METHODS = ("smooth", "neighbors", "preceding")  # its gaze-velocity estimates

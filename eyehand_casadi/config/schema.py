@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from ..choices import BACKENDS, EXECUTORS, POLICIES, REGULARIZATIONS, SOLVERS
+from ..choices import BACKENDS, DETECTIONS, EXECUTORS, POLICIES, REGULARIZATIONS, SOLVERS, VELOCITY_METHODS
 from ..model.belief import BELIEFS
 from ..model.parameters import LATENCY_MODELS, LATENCY_NORMS, PROPRIOCEPTIVE_CAPS
 
@@ -181,6 +181,17 @@ SCHEMA: dict[str, Any] = {
     "world": {
         "prior_scale": between(1e-6, 1e6, "a factor on the prior's variances"),
         "scene": Field("fixed_scene"),
+    },
+    "recordings": {
+        "detection": Field("str", choices=DETECTIONS),
+        "velocity_threshold_deg_s": between(1e-3, 1e4, "a gaze speed in degrees per second"),
+        "dispersion_threshold_deg": between(1e-4, 90.0, "a dispersion in degrees"),
+        "min_fixation_s": between(0.0, 10.0, "a time in seconds"),
+        "velocity_method": Field("str", choices=VELOCITY_METHODS),
+        "rate_tolerance": between(0.0, 0.5, "a fraction of a sampling period"),
+        "scene_margin": between(0.0, 10.0, "a length in scene widths"),
+        "bootstrap": Field("int", lambda n: 10 <= n <= 1_000_000, "an integer from 10 to 1000000"),
+        "confidence": Field("float", lambda x: 0 < x < 1, "a probability in (0, 1)"),
     },
     "codegen": {
         "enabled": Field("bool"),
