@@ -12,3 +12,4 @@ EXECUTORS = ("local", "dask")             # where the search's starts and the tr
 POLICIES = ("open_loop", "feedback", "replan")  # how a plan is executed in the closed loop
 DETECTIONS = ("ivt", "idt")              # eyehand-data's fixation detectors (pymovements' names)
 VELOCITY_METHODS = ("smooth", "neighbors", "preceding")  # its gaze-velocity estimates
+FIT_STATISTICS = ("order", "right_gate", "left_gate", "target", "hand1", "hand2", "lead")  # eyehand-fit's groups (fit/statistics.py)

@@ -47,6 +47,8 @@ def pytest_configure(config):
 # dominate the suite's time, measured with `pytest --durations=80` (docs/development.md), each a
 # module or a test (all its parameters).  A test may also carry @pytest.mark.slow itself.
 SLOW = (
+    "test_fit.py::test_a_key_without_influence_is_called_not_determined",  # eyehand-fit end to end at N 40
+    "test_fit.py::test_recovery_of_the_obstacle_weight_at_N40",             # and with 32 closed-loop trials
     "test_behaviour.py",            # the model's behaviour: searches at N = 75, one per regime
     "test_bench.py",                # scripts/bench.py end to end
     "test_compare.py",              # DDP against Ipopt on the eye-hand problem (test_nlp.py: small problems)

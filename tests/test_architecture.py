@@ -294,11 +294,13 @@ FLOORS = {
     "config": 5, "search": 5,
     "simulation": 6,
     "recordings": 7,  # data and analysis: human (or synthetic) trials beside the model
-    "pipeline": 8,
-    "sweep": 9, "api": 9,
-    "cli": 10,
-    "cli_data": 11,  # eyehand-data: on the CLI's parser, exit codes and error policy (cli._run)
-    "": 12,  # the package's __init__: the API's names, imported on first use
+    "fit": 8,  # eyehand-fit's estimator on typed settings: statistics, objective, journal, stages
+    "pipeline": 9,
+    "sweep": 10, "api": 10,
+    "cli": 11,
+    "cli_data": 12,  # eyehand-data: on the CLI's parser, exit codes and error policy (cli._run)
+    "cli_fit": 12,   # eyehand-fit, the same
+    "": 13,  # the package's __init__: the API's names, imported on first use
 }
 # Rooms a room must not import even when they lie below it.
 FORBIDDEN = {"solvers": {"model", "problem", "guesses", "ocp", "search", "config", "runs"},
@@ -306,7 +308,9 @@ FORBIDDEN = {"solvers": {"model", "problem", "guesses", "ocp", "search", "config
              "runs": {"config", "pipeline"},
              # the data's analysis takes typed objects: the configs and run directories are read by
              # its workflow (pipeline.data)
-             "recordings": {"config", "runs"}}
+             "recordings": {"config", "runs"},
+             # the fit's estimator takes typed settings; its workflow (pipeline.fit) reads the configs
+             "fit": {"config"}}
 # Modules held to a lower floor than their room: the config's schema and checks know only the
 # lowest floors (choice lists, the model's names, the guesses' tokens), nothing of the solvers.
 MODULE_FLOORS = {"eyehand_casadi.config.schema": 3, "eyehand_casadi.config.fields": 4}
@@ -345,7 +349,7 @@ def test_no_module_is_longer_than_a_few_hundred_lines():
 # Measured limits
 # ------------------------------------------------------------------------------------------------
 CONFIG_SECTIONS = ("seed", "horizon", "belief", "model", "cost", "scene", "prior", "solver", "nlp", "compare",
-                   "search", "simulate", "world", "recordings", "codegen", "output")
+                   "search", "simulate", "world", "recordings", "fit", "codegen", "output")
 # Where a config mapping is read: its own package (schema, loading) and the typed border.
 CONFIG_READERS = ("eyehand_casadi.config", "eyehand_casadi.pipeline.settings")
 

@@ -35,7 +35,7 @@ def _changed(key: str, value, spec: Field):
     elif kind == "null_str":
         candidates = [f"some/{key}.path"] if value is None else [None]
     elif kind == "list_str":
-        candidates = [["pdf"], ["png", "pdf"]]
+        candidates = [["pdf"], ["png", "pdf"], value[:1]]  # value[:1]: a shorter list (fit.statistics)
     elif kind == "list_float":
         candidates = [[round(v + 0.05, 6) for v in value]]
     elif kind in ("orders", "routes"):

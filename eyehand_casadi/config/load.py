@@ -230,7 +230,7 @@ def apply_overrides(cfg: dict, overrides: list[str] | tuple[str, ...] | dict = (
         _apply_override(raw, key, value)
     cfg = _validate(raw, SCHEMA)
     _check_scene(cfg)
-    for section, what in (("search", "starts"), ("simulate", "trials")):
+    for section, what in (("search", "starts"), ("simulate", "trials"), ("fit", "evaluations")):
         if cfg[section]["executor"] == "dask" and not cfg[section]["scheduler"]:
             raise ConfigError(f"{section}.scheduler: expected the dask scheduler's address (tcp://HOST:PORT) "
                               f"for {section}.executor dask (where the {what} run)")

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from ..choices import BACKENDS, DETECTIONS, EXECUTORS, POLICIES, REGULARIZATIONS, SOLVERS, VELOCITY_METHODS
+from ..choices import BACKENDS, DETECTIONS, EXECUTORS, FIT_STATISTICS, POLICIES, REGULARIZATIONS, SOLVERS, VELOCITY_METHODS
 from ..model.belief import BELIEFS
 from ..model.parameters import LATENCY_MODELS, LATENCY_NORMS, PROPRIOCEPTIVE_CAPS
 
@@ -192,6 +192,17 @@ SCHEMA: dict[str, Any] = {
         "scene_margin": between(0.0, 10.0, "a length in scene widths"),
         "bootstrap": Field("int", lambda n: 10 <= n <= 1_000_000, "an integer from 10 to 1000000"),
         "confidence": Field("float", lambda x: 0 < x < 1, "a probability in (0, 1)"),
+    },
+    "fit": {
+        "grid": Field("int", lambda n: 3 <= n <= 101, "an integer from 3 to 101"),
+        "trials": Field("int", lambda n: 0 <= n <= 100_000, "an integer from 0 to 100000"),
+        "statistics": Field("list_str", lambda xs: len(xs) > 0 and set(xs) <= set(FIT_STATISTICS),
+                            "a non-empty list of " + ", ".join(FIT_STATISTICS)),
+        "max_evaluations": Field("int", lambda n: 1 <= n <= 100_000, "an integer from 1 to 100000"),
+        "step": between(1e-6, 0.5, "a fraction of a parameter's range"),
+        "workers": Field("int", lambda n: 0 <= n <= 4096, "an integer from 0 to 4096"),
+        "executor": Field("str", choices=EXECUTORS),
+        "scheduler": Field("null_str"),
     },
     "codegen": {
         "enabled": Field("bool"),

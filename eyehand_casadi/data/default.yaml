@@ -164,6 +164,16 @@ recordings:                  # eyehand-data: human (or synthetic) trials beside 
   bootstrap: 2000            # bootstrap resamples (subjects, then trials within each) for the intervals
   confidence: 0.95           # of every interval (Wilson for fractions, percentile bootstrap otherwise)
 
+fit:                         # eyehand-fit: parameters from behaviour (docs/fit.md)
+  trials: 0                  # the model's statistics from its plan (0) or from this many closed-loop trials (feedback policy, fixed worlds)
+  statistics: [order, right_gate, left_gate, target, hand1, hand2, lead]  # the groups of statistics fitted (docs/fit.md)
+  grid: 9                    # points per fitted parameter in the first stage's grid (a 2-parameter fit: 9 x 9)
+  max_evaluations: 60        # at most this many evaluations in the local refinement (bounded Nelder-Mead)
+  step: 0.02                 # central-difference step of the Jacobian, as a fraction of each parameter's range
+  workers: 1                 # unused for local: local evaluations run in this process (pymovements' polars deadlocks in forked workers)
+  executor: local            # where the evaluations run: local (this process) or dask (the cluster at `scheduler`, in parallel)
+  scheduler: null            # the dask scheduler's address, tcp://HOST:PORT, for executor dask
+
 # codegen: generated C for the derivatives and the DDP iteration, with its defaults and meaning in CodegenOptions
 # (eyehand_casadi/codegen.py), same names: enabled, compiler, flags, compile_full, flags_full, cache_dir
 

@@ -9,6 +9,7 @@ from the defaults.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from ..choices import METHODS
 from ..errors import ConfigError
 from ..codegen import CodegenOptions
 from ..executors import resolve_workers
+from ..fit.settings import FitSettings
 from ..model.parameters import ModelParameters, Scene
 from ..recordings.settings import RecordingSettings, SceneSettings
 from ..runs import read_init_controls
@@ -51,9 +53,51 @@ def scene_settings(cfg: dict) -> SceneSettings:
     return SceneSettings(scene(cfg), cfg["scene"]["obstacle_size"], cfg["horizon"]["N"])
 
 
+def scene_section(cfg: dict) -> dict:
+    """The config's `scene` section alone, as a data set's scene config (no model parameters)."""
+    return {"scene": cfg["scene"]}
+
+
 def recording_settings(cfg: dict) -> RecordingSettings:
     """The config's `recordings` section as RecordingSettings (eyehand-data)."""
     return RecordingSettings(**cfg["recordings"])
+
+
+def _fit_key(spec: str, cfg: dict) -> tuple[str, float, tuple[float, float]]:
+    """--fit KEY[=LO:HI]: a numeric config key, its value and bounds (default: a tenth to ten times the value)."""
+    key, sep, rng = spec.partition("=")
+    node = cfg
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise ConfigError(f"--fit: {key}: not a key of the config")
+        node = node[part]
+    if isinstance(node, bool) or not isinstance(node, (int, float)):
+        raise ConfigError(f"--fit: {key}: expected a numeric key, its value is {node!r}")
+    if sep:
+        lo_s, colon, hi_s = rng.partition(":")
+        try:
+            lo, hi = float(lo_s), float(hi_s)
+        except ValueError:
+            lo = hi = math.nan
+        if not colon or not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ConfigError(f"--fit: {spec}: expected KEY=LO:HI with finite LO < HI")
+    else:
+        lo, hi = (0.1 * node, 10 * node) if node > 0 else (-1.0, 1.0)
+    for v in (lo, hi):
+        config_mod.apply_overrides(cfg, {key: float(v)})  # each bound must be a valid value of the key
+    return key, float(node), (lo, hi)
+
+
+def fit_settings(cfg: dict, specs: list[str]) -> FitSettings:
+    """The `fit` section and the --fit specs (KEY[=LO:HI]) as FitSettings (eyehand-fit)."""
+    parsed = [_fit_key(spec, cfg) for spec in specs]
+    keys = tuple(k for k, _, _ in parsed)
+    if len(set(keys)) != len(keys):
+        raise ConfigError("--fit: a key is given twice")
+    f = cfg["fit"]
+    return FitSettings(keys, tuple(b for _, _, b in parsed), tuple(min(max(v, b[0]), b[1]) for _, v, b in parsed),
+                       f["grid"], f["trials"], tuple(f["statistics"]), f["max_evaluations"], f["step"],
+                       f["executor"], f["workers"], f["scheduler"])
 
 
 def config_seed(cfg: dict) -> int:

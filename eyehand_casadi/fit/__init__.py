@@ -1,0 +1,1 @@
+"""eyehand-fit: the model's parameters from behaviour (docs/fit.md)."""

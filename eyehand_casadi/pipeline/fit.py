@@ -1,0 +1,223 @@
+"""`run_fit`: eyehand-fit end to end (fit/runner.py's stages), writing DIR whole or not at all.
+
+The file side of the fit: the data set and the config are read here (pipeline.settings: RunSettings,
+RecordingSettings, FitSettings), each evaluation builds and solves the plan at its parameters
+(`Evaluator`), and the estimator (eyehand_casadi.fit) runs on the typed objects.
+
+DIR/fit.json: estimates (null when not determined, with the reason), standard errors (sandwich),
+Wald and profile 95% intervals, the correlation of the estimates, the objective at the optimum,
+the evaluations and the wall time; DIR/fit.png (profiles; pair plot for two or more);
+DIR/evaluations.jsonl; DIR/run/ (eyehand-solve's run for the estimates); DIR/comparison/
+(eyehand-data compare's output for that run).
+"""
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import config as config_mod
+from ..choices import METHODS
+from ..executors import LocalExecutor
+from ..fit import estimate as est
+from ..fit import statistics
+from ..fit.runner import Fit, Journal, grid_points, jacobian, refine
+from ..fit.settings import FitSettings
+from ..io import RunDirectory, write_json_atomic, write_npz_atomic
+from ..recordings.check import check_data
+from ..recordings.compare import match_scene, model_result, trial_result
+from ..recordings.settings import RecordingSettings
+from ..runs import read_init_controls
+from ..simulation.engine import simulate_trials
+from ..simulation.worlds import sample_worlds
+from .build import build, dask_executor, local_solver
+from .context import quiet
+from .data import load_scene
+from .plan import solution_arrays, solve_plan
+from .settings import RunSettings, config_seed, fit_settings, recording_settings, run_settings
+
+MODEL_SEED_OFFSET = 7919  # the model's simulated worlds are not the data's (a synthetic data set uses the seed)
+PLAN_SETTINGS = {"codegen.enabled": False, "solver.verbose": 0}  # a new value would compile a new library
+
+
+def parameter_config(cfg: dict, keys, theta) -> dict:
+    """The config with the fitted keys set to theta (validated as any --set)."""
+    return config_mod.apply_overrides(cfg, {k: float(v) for k, v in zip(keys, theta)})
+
+
+def model_trials(s: RunSettings, fs: FitSettings, rec: RecordingSettings, problem, arrays: dict, meta,
+                 initial_mean: np.ndarray) -> list[dict]:
+    """The model's trials for the statistics, through the data's event analysis: its plan
+    (fit.trials 0), or fit.trials closed-loop trials of the plan (eyehand-simulate's engine, DDP's
+    feedback policy) in worlds of a fixed seed, the same at every evaluation (common random
+    numbers: the objective does not jitter from one parameter value to the next).  The one place
+    that turns a solved plan into the model's trials as the data path sees them."""
+    if fs.trials == 0:
+        return [model_result(arrays["t"], arrays["mean"], initial_mean, meta, rec, subject="model", trial=0, scene="model")]
+    worlds = sample_worlds(problem, fs.trials, s.seed + MODEL_SEED_OFFSET, s.simulate.world)
+    batch = simulate_trials(problem, arrays, "feedback", worlds, workers=1, codegen=s.codegen)
+    return [model_result(arrays["t"], st, initial_mean, meta, rec, subject="model", trial=i, scene="model")
+            for i, st in enumerate(np.asarray(batch.true_states)[:, :, :17])]
+
+
+class Evaluator:
+    """item {"theta": [...], "U0": (N, 6)} -> {"theta", "statistics", "status", "cost", "U", ...}.
+
+    Picklable (the config mapping and typed settings, no CasADi object), so the evaluations run on
+    the package's executors, dask workers included.  Each evaluation builds the problem of its
+    parameters (they are constants of the CasADi functions) and solves it with the config's DDP
+    method warm-started from the plan it is given."""
+
+    def __init__(self, cfg: dict, fs: FitSettings, rec: RecordingSettings, meta, initial_mean, order: list[str]):
+        self.cfg = config_mod.apply_overrides(cfg, {**PLAN_SETTINGS, "search.enabled": False})
+        self.fs, self.rec, self.keys, self.meta, self.order = fs, rec, list(fs.keys), meta, list(order)
+        self.initial_mean = np.asarray(initial_mean, float)
+
+    def __call__(self, item: dict) -> dict:
+        t0 = time.perf_counter()
+        s = run_settings(parameter_config(self.cfg, self.keys, item["theta"]))
+        problem, _ = build(s, quiet, quiet)
+        name = s.solver if s.solver in METHODS else "ddp"
+        result = local_solver(s, problem, name, 0, quiet, quiet)(np.asarray(item["U0"], float))
+        arrays = solution_arrays(problem, result)
+        trials = model_trials(s, self.fs, self.rec, problem, arrays, self.meta, self.initial_mean)
+        rows = statistics.trial_matrix(trials, self.order, self.initial_mean)
+        stats = statistics.column_means(rows)
+        variance = np.nan_to_num(np.nanvar(rows, axis=0, ddof=1)) if len(trials) > 1 else 0 * stats
+        return {"theta": [float(v) for v in item["theta"]], "statistics": [None if not np.isfinite(v) else float(v) for v in stats],
+                "status": result.status, "converged": bool(result.converged), "cost": float(result.cost),
+                "fixation_order": trials[0]["fixation_order"], "time_s": time.perf_counter() - t0,
+                "trials": len(trials), "statistics_variance": [float(v) for v in variance], "U": np.asarray(result.U)}
+
+
+def data_side(data: str, s: RunSettings, rec: RecordingSettings):
+    """(meta, the trial results of the config's scene, its initial mean, reference order, rows, subjects)."""
+    meta, trials, scenes, _ = check_data(data, rec, load_scene)
+    m0 = s.scene.initial_mean()
+    name = match_scene(m0, scenes, "--config", "the config's scene")
+    results = [trial_result(tr.t, tr.gaze, tr.hands, m0, meta, rec, subject=tr.subject, trial=tr.trial,
+                            scene=tr.scene) for tr in trials if tr.scene == name]
+    order = statistics.reference_order(results)
+    rows = statistics.trial_matrix(results, order, m0)
+    return meta, results, m0, order, rows, np.array([r["subject"] for r in results])
+
+
+def base_plan(cfg: dict, fs: FitSettings, partial: Path, echo) -> np.ndarray:
+    """The plan at the start point by the config's search (reused from the partial directory)."""
+    path = partial / "start_plan.npz"
+    s = run_settings(config_mod.apply_overrides(parameter_config(cfg, fs.keys, fs.start), {"solver.verbose": 0}))
+    if path.exists():
+        echo(f"start plan: reused {path}")
+        return read_init_controls(str(path), s.N)
+    problem, _ = build(s, quiet, quiet)
+    echo("start plan: the config's search at the start point")
+    U = np.asarray(solve_plan(s, problem, quiet, quiet).result.U)
+    write_npz_atomic(path, controls=U)
+    return U
+
+
+def fit_executor(fs: FitSettings):
+    """fit.executor's executor.  Local evaluations run in this process: the event analysis uses
+    pymovements, whose polars thread pool deadlocks in a forked child (the workers sat at 0% CPU),
+    so forked workers are not used; parallel evaluations run on dask, whose workers are processes
+    of their own."""
+    return LocalExecutor(1) if fs.executor == "local" else dask_executor("fit", fs)
+
+
+def summarise(fs: FitSettings, theta_hat, V, profiles, q_min, verdicts, every, data, model_row) -> dict:
+    se = np.sqrt(np.maximum(np.diag(V), 0))
+    se = np.where(np.isfinite(se), se, np.nan)
+    corr = est.correlation(V)
+    params = {}
+    for j, k in enumerate(fs.keys):
+        xs, q = profiles[k]
+        ok = verdicts[k] is None
+        params[k] = {"estimate": float(theta_hat[j]) if ok else None, "standard_error": float(se[j]) if ok else None,
+                     "interval_95": [float(theta_hat[j] - 1.96 * se[j]), float(theta_hat[j] + 1.96 * se[j])] if ok else None,
+                     "profile_interval_95": est.profile_interval(xs, q, q_min) if ok else None,
+                     "bounds": list(fs.bounds[j]), "determined": ok, "message": verdicts[k],
+                     "objective_minimum_at": float(theta_hat[j])}
+    return {"parameters": params, "correlation": [[None if not np.isfinite(c) else float(c) for c in r] for r in corr],
+            "objective": q_min, "statistics": {n: {"data": None if not np.isfinite(d) else float(d), "model": m}
+                                               for n, d, m in zip(statistics.names(), data, model_row["statistics"])},
+            "evaluations": len(every)}
+
+
+def _stages(fit: Fit, fs: FitSettings, U0: np.ndarray, keep: np.ndarray):
+    """Grid, refinement from its best point, the estimate's row and the Jacobian there."""
+    grid = fit.run(grid_points(fs.bounds, fs.grid), U0, "grid")
+    best = tuple(min(grid, key=lambda r: r["objective"])["theta"])
+    theta_hat = refine(fit, best, fs.bounds, fs.max_evaluations, fs.grid)
+    hat_row = fit.run([theta_hat], fit.plan(best), "estimate")[0]
+    return grid, theta_hat, hat_row, jacobian(fit, theta_hat, fs.bounds, fs.step, keep)
+
+
+def _estimate(fs, journal, grid, theta_hat, hat_row, G, L, cov_k, keep, s_data) -> dict:
+    """The sandwich covariance (with the model's own sampling variance when its statistics are means
+    of simulated trials: diagonal, the trials' variances over their number), profiles, verdicts."""
+    sim = np.array(hat_row["statistics_variance"])[keep] / max(hat_row["trials"], 1) if hat_row["trials"] > 1 else 0
+    V = est.sandwich(G, L, cov_k + np.diag(np.broadcast_to(sim, (int(keep.sum()),))))
+    every = list(journal.rows.values())
+    source = every if len(fs.keys) == 1 else grid
+    pts, qs = np.array([r["theta"] for r in source]), np.array([r["objective"] for r in source])
+    profiles = {k: est.profile(pts, qs, j) for j, k in enumerate(fs.keys)}
+    q_min = min(hat_row["objective"], min(r["objective"] for r in every))
+    verdicts = est.identifiability(list(fs.keys), fs.bounds, theta_hat, np.sqrt(np.maximum(np.diag(V), 0)),
+                                   est.correlation(V), profiles, q_min)
+    report = summarise(fs, theta_hat, V, profiles, q_min, verdicts, every, s_data, hat_row)
+    report["time_per_evaluation_s"] = float(np.mean([r["time_s"] for r in every]))
+    return report, profiles
+
+
+def run_fit(data: str, cfg: dict, specs: list[str], out: str, resume: bool = False, overwrite: bool = False, echo=print) -> dict:
+    t0 = time.perf_counter()
+    s, rec, fs = run_settings(cfg), recording_settings(cfg), fit_settings(cfg, specs)
+    directory = RunDirectory(out, overwrite=overwrite)
+    staging = directory.stage()
+    partial = Path(out).with_name(Path(out).name + ".partial")
+    try:
+        meta, results, m0, order, rows, subjects = data_side(data, s, rec)
+        s_data, cov = statistics.data_statistics(rows, subjects, rec.bootstrap, config_seed(cfg))
+        keep = np.isfinite(s_data) & np.array([n.split(".")[0] in fs.statistics for n in statistics.names()])
+        cov_k = cov[np.ix_(keep, keep)]
+        L = est.weight_factor(cov_k, len(results), order_first=bool(keep[0]))
+        echo(f"eyehand-fit: {len(results)} trials of {len(set(subjects))} subjects{' (synthetic)' if meta.synthetic else ''}; "
+             f"{int(keep.sum())} statistics; fitting {', '.join(fs.keys)}")
+        journal = Journal(partial / "evaluations.jsonl", resume)
+        U0 = base_plan(cfg, fs, partial, echo)
+        with fit_executor(fs) as executor:
+            fit = Fit(Evaluator(cfg, fs, rec, meta, m0, order), executor, journal, s_data, keep, L, cov_k, echo)
+            grid, theta_hat, hat_row, G = _stages(fit, fs, U0, keep)
+        report, profiles = _estimate(fs, journal, grid, theta_hat, hat_row, G, L, cov_k, keep, s_data)
+        report.update(data=str(data), synthetic=bool(meta.synthetic), trials=len(results), subjects=sorted(set(subjects.tolist())),
+                      reference_order=order, fitted_keys=list(fs.keys), start=list(fs.start), wall_time_s=time.perf_counter() - t0,
+                      method="minimum distance on the three criteria's statistics (docs/fit.md)")
+        write_outputs(staging, report, profiles, grid, cfg, fs, theta_hat, fit.plan(theta_hat), partial, data)
+        directory.publish()
+    except BaseException:
+        directory.discard()
+        raise
+    shutil.rmtree(partial, ignore_errors=True)
+    for k, p in report["parameters"].items():
+        echo(f"{k}: " + (f"{p['estimate']:.5g} +- {p['standard_error']:.3g} (95% [{p['interval_95'][0]:.5g}, "
+                         f"{p['interval_95'][1]:.5g}])" if p["determined"] else p["message"]))
+    return report
+
+
+def write_outputs(staging: Path, report, profiles, grid, cfg, fs: FitSettings, theta_hat, U_hat, partial: Path, data):
+    """fit.json, fit.png, evaluations.jsonl, run/ (the estimates' plan), comparison/ (eyehand-data compare)."""
+    from ..fit.plots import plot_fit
+    from .data import run_compare
+    from .solve import run_solve
+
+    plot_fit(report, profiles, grid, list(fs.keys), staging / "fit.png")
+    shutil.copy(partial / "evaluations.jsonl", staging / "evaluations.jsonl")
+    write_npz_atomic(partial / "estimate_plan.npz", controls=U_hat)
+    c = config_mod.apply_overrides(parameter_config(cfg, fs.keys, theta_hat),
+                                   {"search.enabled": False, "search.init": str(partial / "estimate_plan.npz"),
+                                    "solver.verbose": 0, "output.dir": str(staging / "run")})
+    run_solve(c, None, echo=quiet, write_dir=staging / "run")
+    run_compare(data, [str(staging / "run")], str(staging / "comparison"), cfg)
+    write_json_atomic(staging / "fit.json", report)

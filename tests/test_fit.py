@@ -1,0 +1,119 @@
+"""eyehand-fit (docs/fit.md): the estimator's pieces, a key without influence called not determined,
+and a cheap recovery of model.sigma_c from synthetic data made by the model itself (N 40)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from eyehand_casadi.config import ConfigError, load_config
+from eyehand_casadi.fit import estimate as est
+from eyehand_casadi.pipeline.settings import fit_settings
+
+FAST = {"horizon.N": 40, "horizon.tau": 0.075, "search.orders": [["first_gate", "second_gate", "target"]],
+        "search.lead_times_s": [1.0], "search.target_delays_s": [-0.15], "search.routes": [["through", "through"]],
+        "search.refine_plans": 1, "search.refine_max_solves": 6, "search.include_plain": False, "search.workers": 1,
+        "fit.workers": 1, "fit.grid": 5, "fit.max_evaluations": 8, "recordings.bootstrap": 300}
+
+
+def test_fit_keys_checked():
+    cfg = load_config(None)
+    fs = fit_settings(cfg, ["model.sigma_c=0.0005:0.005"])
+    assert (fs.keys, fs.bounds) == (("model.sigma_c",), ((0.0005, 0.005),))
+    assert fs.start == (min(max(cfg["model"]["sigma_c"], 0.0005), 0.005),)
+    fs = fit_settings(cfg, ["cost.obstacle_weight"])
+    assert fs.bounds == ((pytest.approx(0.005), pytest.approx(0.5)),)
+    assert fs.grid == cfg["fit"]["grid"] and fs.statistics == tuple(cfg["fit"]["statistics"])
+    for bad, field in (("model.nope", "not a key"), ("model.latency_model", "numeric"), ("model.sigma_c=2:1", "LO < HI"),
+                       ("model.sigma_c=-1:1", "sigma_c"), ("model.sigma_b", "not a key")):
+        with pytest.raises(ConfigError, match=field):
+            fit_settings(cfg, [bad])
+    with pytest.raises(ConfigError, match="twice"):
+        fit_settings(cfg, ["model.sigma_c", "model.sigma_c=0.001:0.01"])
+
+
+def test_sandwich_is_the_efficient_covariance_when_weight_is_inverse_covariance():
+    rng = np.random.default_rng(1)
+    A = rng.standard_normal((6, 6))
+    cov = A @ A.T + 6 * np.eye(6)
+    G = rng.standard_normal((6, 2))
+    L = np.linalg.cholesky(cov)
+    V = est.sandwich(G, L, cov)
+    np.testing.assert_allclose(V, np.linalg.inv(G.T @ np.linalg.solve(cov, G)), rtol=1e-10)
+
+
+def test_profile_interval_and_flat_verdict():
+    xs = np.linspace(0, 2, 21)
+    q = 25 * (xs - 1.0) ** 2  # Q - Q_min = 3.84 at 1 +- 0.392
+    iv = est.profile_interval(xs, q, 0.0)
+    assert iv[0] == pytest.approx(1 - np.sqrt(est.CHI2_1_95 / 25), abs=0.01)
+    assert iv[1] == pytest.approx(1 + np.sqrt(est.CHI2_1_95 / 25), abs=0.01)
+    flat = {"k": (xs, 0.5 + 0 * xs)}
+    why = est.identifiability(["k"], [(0, 2)], [1.0], [0.1], [[1.0]], flat, 0.5)
+    assert why["k"].startswith("not determined: flat profile")
+    into = est.identifiability(["k"], [(0, 2)], [1.9], [0.1], [[1.0]], {"k": (xs, q)}, 0.0)
+    assert "runs into the bounds" in into["k"]
+
+
+@pytest.fixture(scope="module")
+def model_data(tmp_path_factory):
+    """A synthetic data set made by the model itself at N 40 (closed-loop trials, tracker noise)."""
+    from eyehand_casadi.pipeline.fit_synthetic import model_dataset
+
+    cfg = load_config("configs/default.yaml", {**FAST, "world.prior_scale": 0.1})
+    out = tmp_path_factory.mktemp("fit") / "synthetic_model"
+    model_dataset(cfg, {"cost.obstacle_weight": 0.05}, str(out), subjects=4, trials=8, seed=3)
+    return cfg, out
+
+
+def test_a_key_without_influence_is_called_not_determined(model_data, tmp_path):
+    """scene.obstacle_size only draws the obstacles: its profile is flat and no estimate is returned;
+    the command exits 1 (written, a parameter not determined)."""
+    from eyehand_casadi.cli_fit import fit_main
+
+    cfg, data = model_data
+    argv = ["--data", str(data), "--fit", "scene.obstacle_size=0.008:0.016", "--out", str(tmp_path / "fit")]
+    for k, v in cfg_overrides(cfg).items():
+        argv += ["--set", f"{k}={v}"]
+    assert fit_main(argv) == 1
+    p = json.loads((tmp_path / "fit" / "fit.json").read_text())["parameters"]["scene.obstacle_size"]
+    assert p["estimate"] is None and not p["determined"]
+    assert p["message"].startswith("not determined: flat profile")
+    for name in ("fit.png", "evaluations.jsonl", "run/solution.npz", "comparison/data_comparison.json"):
+        assert (tmp_path / "fit" / name).is_file(), name
+    assert not (tmp_path / "fit.partial").exists()
+
+
+def cfg_overrides(cfg) -> dict:
+    out = {}
+    for k, v in {**FAST, "world.prior_scale": 0.1}.items():
+        out[k] = json.dumps(v).replace('"', "") if isinstance(v, list) else v
+    return out
+
+
+def test_recovery_of_the_obstacle_weight_at_N40(model_data, tmp_path):
+    """The model's own data (truth 0.05, not told): the fit from closed-loop trials covers it."""
+    from eyehand_casadi.config import apply_overrides
+    from eyehand_casadi.pipeline.fit import run_fit
+
+    cfg, data = model_data
+    cfg = apply_overrides(cfg, {"fit.trials": 32, "fit.grid": 7})
+    rep = run_fit(str(data), cfg, ["cost.obstacle_weight=0.01:0.25"], str(tmp_path / "fit"), echo=lambda m: None)
+    p = rep["parameters"]["cost.obstacle_weight"]
+    assert p["determined"], p["message"]
+    assert p["interval_95"][0] <= 0.05 <= p["interval_95"][1]
+    assert p["interval_95"][1] - p["interval_95"][0] < 0.5 * (0.25 - 0.01)  # the data say something
+
+
+def test_resume_reuses_the_journal(tmp_path):
+    from eyehand_casadi.fit.runner import Journal
+
+    j = Journal(tmp_path / "p" / "evaluations.jsonl", resume=False)
+    j.add({"theta": [0.1], "objective": 1.0}, np.zeros((2, 6)))
+    with open(j.path, "a") as f:
+        f.write('{"theta": [0.2], "obj')  # a line cut by an interruption
+    with pytest.raises(ConfigError, match="--resume"):
+        Journal(j.path, resume=False)
+    again = Journal(j.path, resume=True)
+    assert list(again.rows) == [Journal.key([0.1])] and again.plans[Journal.key([0.1])].shape == (2, 6)
