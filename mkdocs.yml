@@ -54,6 +54,7 @@ nav:
       - Comparing solvers: compare.md
       - Closed loop: closed-loop.md
       - Comparing with human trials: data.md
+      - Fitting to behaviour: fit.md
       - Sweeps: sweeps.md
       - Code generation: codegen.md
   - The model:

@@ -94,7 +94,9 @@ def _order_panel(ax, crit: dict):
     entries = list(o["per_subject"].values()) + [o["pooled"]]
     p = np.array([e["p"] for e in entries])
     ci = np.array([e["ci"] for e in entries])
-    ax.bar(np.arange(len(names)), p, yerr=np.vstack([p - ci[:, 0], ci[:, 1] - p]), capsize=3,
+    # >= 0: a Wilson bound at p = 0 or 1 can differ from p by rounding (e.g. 13 of 13), and
+    # matplotlib refuses a negative error bar
+    ax.bar(np.arange(len(names)), p, yerr=np.maximum(np.vstack([p - ci[:, 0], ci[:, 1] - p]), 0), capsize=3,
            color=["0.6"] * (len(names) - 1) + ["tab:purple"])
     ax.set_xticks(np.arange(len(names)))
     ax.set_xticklabels(names, fontsize=7)
