@@ -74,6 +74,9 @@ SCHEMA: dict[str, Any] = {
     "horizon": {
         "tau": between(1e-4, 1.0, "a time step in seconds"),
         "N": Field("int", lambda n: 2 <= n <= 100_000, "an integer from 2 to 100000"),
+        "refine_levels": Field("int", lambda n: 0 <= n <= 6, "an integer from 0 to 6 (halvings of tau)"),
+        "refine_lead_tol_s": between(1e-6, 1.0, "a time in seconds"),
+        "refine_cost_tol": between(1e-9, 1.0, "a relative cost change"),
     },
     "belief": Field("str", choices=BELIEFS),
     "model": {

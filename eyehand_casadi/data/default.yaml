@@ -7,6 +7,14 @@ seed: 0                      # seeds every random choice (search jitter, tests' 
 horizon:
   tau: 0.02                  # time step (s); the paper does not give it. 20 ms resolves the 150 ms post-saccadic delay in 7 steps
   N: 150                     # steps; N * tau = 3 s, the experiment's movement time (section 5)
+  # eyehand-solve refines the search's plans to convergence in the step (docs/convergence.md): the best plan and the near-optimal
+  # band re-solved at tau/2, tau/4, ... (N doubled each time) until the leads move by < refine_lead_tol_s and the cost by
+  # < refine_cost_tol between the last two levels. 0: the search's step alone (no refinement)
+  refine_levels: 3           # at most this many halvings (tau 0.0025 s). Default scene (docs/convergence.md): the reported plan meets the
+                             # rule at tau 0.005 (its cost moved 0.07%, its leads < 0.01 s from 0.01), within 0.02% and 0.001 s of tau 0.0025;
+                             # the search's best at 0.02 moved 0.42%, 0.19%, 0.10% per halving, its right lead 0.025 s from 0.01 to 0.005
+  refine_lead_tol_s: 0.01    # the leads' tolerance between two levels (s)
+  refine_cost_tol: 1.0e-3    # the cost's, relative
 
 belief: isotropic            # isotropic (7 variances) | diagonal (14) | full (105, the general EKF); all exact here (docs/model.md)
 

@@ -21,6 +21,7 @@ from ..executors import resolve_workers
 from ..model.parameters import ModelParameters, Scene
 from ..runs import read_init_controls
 from ..search import SearchOptions
+from ..search.refine import RefineOptions
 from ..solvers.common import DDPOptions
 from ..solvers.nlp import NLPOptions
 
@@ -142,6 +143,7 @@ class RunSettings:
     simulate: SimulateSettings
     compare_tolerances: dict
     output: OutputSettings
+    refine: RefineOptions  # eyehand-solve's refinement of the search's plans in the step (search/refine.py)
 
     @property
     def horizon_s(self) -> float:
@@ -173,6 +175,21 @@ class RunSettings:
         return replace(self, config=cfg, search=replace(self.search, execution=one),
                        simulate=replace(self.simulate, execution=replace(one, scheduler=self.simulate.execution.scheduler)))
 
+    def with_horizon(self, tau: float, N: int) -> RunSettings:
+        """These settings at another step and number of steps (a refinement level's problem)."""
+        cfg = {**self.config, "horizon": {**self.config["horizon"], "tau": tau, "N": N}}
+        return replace(self, config=cfg, params=replace(self.params, tau=tau), tau=tau, N=N)
+
+    def as_refined(self, tau: float, N: int) -> RunSettings:
+        """These settings as the problem a plan refined to (tau, N) solves: that step, no further
+        refinement (refine_levels 0), no search.init (its controls are at the search's step); the
+        config.yaml of a refined run, so that its directory agrees with its solution.npz."""
+        fine = self.with_horizon(tau, N)
+        cfg = {**fine.config, "horizon": {**fine.config["horizon"], "refine_levels": 0},
+               "search": {**fine.config["search"], "init": None}}
+        return replace(fine, config=cfg, refine=replace(self.refine, max_levels=0),
+                       search=replace(self.search, init_controls=None))
+
     def with_belief(self, belief: str) -> RunSettings:
         """These settings in another belief representation (the surrogate search's stand-in)."""
         return replace(self, config={**self.config, "belief": belief}, belief=belief)
@@ -193,7 +210,7 @@ def world_setting(cfg: dict) -> dict:
 
 def run_settings(cfg: dict) -> RunSettings:
     """The typed settings of a resolved config (config.load_config), read once."""
-    sv, sc, sim = cfg["solver"], cfg["search"], cfg["simulate"]
+    sv, sc, sim, hz = cfg["solver"], cfg["search"], cfg["simulate"], cfg["horizon"]
     init = read_init_controls(sc["init"], cfg["horizon"]["N"]) if sc["init"] else None
     method = sv["name"] if sv["name"] in METHODS else "ddp"
     return RunSettings(
@@ -208,7 +225,8 @@ def run_settings(cfg: dict) -> RunSettings:
                                   world_setting(cfg)),
         compare_tolerances=dict(cfg["compare"]),
         output=OutputSettings(cfg["output"]["dir"], cfg["output"]["figures"], tuple(cfg["output"]["formats"]),
-                              cfg["output"]["animate"], cfg["output"]["animation_format"]))
+                              cfg["output"]["animate"], cfg["output"]["animation_format"]),
+        refine=RefineOptions(hz["refine_levels"], hz["refine_lead_tol_s"], hz["refine_cost_tol"]))
 
 
 def simulate_record(s: RunSettings, from_dir: Path | None) -> dict:
@@ -256,5 +274,7 @@ def check_simulate_config(cfg: dict):
 
 
 def problem_differences(cfg: dict, theirs: dict) -> list[str]:
-    """The dotted keys of the problem's sections (SAME_PROBLEM_SECTIONS) where two configs differ."""
-    return [k for sec in SAME_PROBLEM_SECTIONS for k in config_mod.differing_keys({sec: cfg[sec]}, {sec: theirs[sec]})]
+    """The dotted keys of the problem's sections (SAME_PROBLEM_SECTIONS) where two configs differ;
+    the refinement's keys (horizon.refine_*: how eyehand-solve refines a plan) are not the problem's."""
+    return [k for sec in SAME_PROBLEM_SECTIONS for k in config_mod.differing_keys({sec: cfg[sec]}, {sec: theirs[sec]})
+            if not k.startswith("horizon.refine_")]

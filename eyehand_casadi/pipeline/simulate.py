@@ -37,6 +37,10 @@ def check_from_dir(from_dir: str, cfg: dict) -> Path:
     except ConfigError as e:
         raise ConfigError(f"--from: {from_dir}/{runs.CONFIG} is not a valid config ({e})")
     diff = problem_differences(cfg, theirs)
+    summary = runs.read_summary(d).data if (d / runs.SUMMARY).is_file() else {}
+    if diff and "discretisation" in summary:  # eyehand-solve refined its plan: config.yaml states the finer step
+        raise ConfigError(f"--from: {from_dir} holds a plan refined to tau {summary['tau']:g} s (N {summary['N']}); "
+                          f"pass the config it states (--config {d / runs.CONFIG})")
     if diff:
         raise ConfigError(f"--from: {from_dir} was solved for another config ({', '.join(diff[:4])}"
                           f"{' ...' if len(diff) > 4 else ''} differ); pass the config it was solved with")

@@ -1,6 +1,7 @@
 """eyehand-solve's workflow: build -> solve_plan -> summarise -> figures -> the run's files."""
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,10 +11,11 @@ from .. import runs
 from ..analysis.metrics import analyse
 from ..codegen import BuildInfo
 from ..problem import EyeHandProblem
+from ..search.refine import band_indices, refine
 from ..solvers.result import SolverResult
-from .build import build
-from .context import log, open_run
-from .plan import Plan, near_optimal, solution_arrays, solve_plan
+from .build import WorkerSolve, build, dask_executor, local_solver
+from .context import log, open_run, quiet, warn
+from .plan import NEAR_OPTIMAL, Plan, near_optimal, solution_arrays, solve_plan
 from .settings import OutputSettings, RunSettings
 
 SUMMARY_METRICS = ("fixations", "fixation_order", "gaze_lead_s", "gates_passed", "terminal_error",
@@ -58,6 +60,33 @@ def plan_arrays(s: RunSettings, problem: EyeHandProblem, result: SolverResult) -
     return arrays
 
 
+def refine_plan(s: RunSettings, problem: EyeHandProblem, plan: Plan, echo=log,
+                warn=warn) -> tuple[RunSettings, EyeHandProblem, Plan]:
+    """The search's best plan and near-optimal band refined to convergence in the step
+    (search/refine.py, at most horizon.refine_levels halvings): the settings of the finest level
+    (RunSettings.as_refined: the problem its plan solves, written as config.yaml), its problem and
+    plan (its search: the band's plans at that level), the record in extra["discretisation"].
+    Without a search, or refine_levels 0, all as they are."""
+    if plan.search is None or s.refine.max_levels == 0:
+        return s, problem, plan
+    executor = dask_executor("search", s.search.execution)
+
+    def level_solver(tau: float, N: int):
+        fine_settings = s.with_horizon(tau, N)
+        fine, _ = build(fine_settings, quiet, warn)
+        return fine, (local_solver(fine_settings, fine, s.solver, 0, quiet, warn) if executor is None
+                      else WorkerSolve(fine_settings, s.solver))
+
+    plans = band_indices(problem, plan.search, NEAR_OPTIMAL)
+    echo(f"refinement: the best plan and {len(plans) - 1} near-optimal ones at tau/2, tau/4, ... "
+         f"(at most {s.refine.max_levels} halvings)")
+    with executor or contextlib.nullcontext():
+        ref = refine(problem, plan.search, plans, s.refine, level_solver, s.search.execution.workers, executor, echo)
+    extra = {**plan.extra, "discretisation": ref.record.as_dict()}
+    fine = s.as_refined(ref.problem.params.tau, ref.problem.N)
+    return fine, ref.problem, Plan(ref.search.result, extra, ref.search.start, ref.search)
+
+
 def summarise(s: RunSettings, problem: EyeHandProblem, plan: Plan, info: BuildInfo, arrays: dict) -> tuple[dict, dict]:
     """summary.json's content (without the figures) and the metrics of the solution."""
     summary = base_summary(s, plan.result, info)
@@ -99,14 +128,15 @@ def _report(summary: dict, result: SolverResult, echo):
 
 
 def run_solve(cfg: dict, config_path: str | None, echo=log, write_dir: Path | None = None) -> RunOutput:
-    """build -> solve_plan -> summarise -> figures -> runs.write_solve, into cfg's output.dir (a
-    fresh runs/ directory when null); `cfg` itself is not changed.  The files go to `write_dir`
+    """build -> solve_plan -> refine_plan -> summarise -> figures -> runs.write_solve, into cfg's
+    output.dir (a fresh runs/ directory when null); `cfg` itself is not changed.  A refined run's
+    summary, solution.npz and config.yaml are all at the finest level's step.  The files go to `write_dir`
     when given (eyehand_casadi.api passes a staging directory that it publishes as a whole)."""
     run = open_run(cfg, config_path, echo, write_dir)
     s, echo = run.settings, run.echo
     echo(f"eyehand-solve: belief {s.belief}, N = {s.N}, tau = {s.tau} s, solver {s.solver}")
     problem, info = build(s, echo, run.warn)
-    plan = solve_plan(s, problem, echo, run.warn)
+    s, problem, plan = refine_plan(s, problem, solve_plan(s, problem, echo, run.warn), echo, run.warn)
     arrays = plan_arrays(s, problem, plan.result)
     summary, metrics = summarise(s, problem, plan, info, arrays)
     if s.output.figures:
