@@ -9,6 +9,7 @@ derivative floor; the whole search; DDP's scaling in N for each belief represent
                             [--fresh-cache] [--cache-dir DIR] [--start best|INDEX] [--skip-nlp]
                             [--closed-loop-trials 1000] [--closed-loop-workers 2] [--replan-trials 100]
                             [--replan-every 5] [--closed-loop-full-trials 100] [--skip-closed-loop]
+    python scripts/bench.py --refine [--check-tau 0.0025] [--variant NAME SETS]   (scripts/bench_refine.py)
 
 What is measured (all wall times; medians over repeats, the samples are in the JSON):
 
@@ -450,7 +451,16 @@ def main(argv=None) -> int:
     ap.add_argument("--replan-every", type=int, default=5)
     ap.add_argument("--closed-loop-full-trials", type=int, default=100)
     ap.add_argument("--skip-closed-loop", action="store_true")
-    args = ap.parse_args(argv)
+    ap.add_argument("--refine", action="store_true", help="only the whole default (search and refinement to "
+                    "convergence) beside the single-step search, in one run: scripts/bench_refine.py")
+    args, rest = ap.parse_known_args(argv)
+    if args.refine:  # its own options (--variant, --check-tau) pass through
+        from bench_refine import main as refine_main
+
+        return refine_main((["--config", args.config] if args.config else []) + [a for s in args.set for a in ("--set", s)]
+                           + (["--json", args.json] if args.json else []) + rest)
+    if rest:
+        ap.error(f"unrecognized arguments: {' '.join(rest)}")
 
     t_all = time.perf_counter()
     tmp = None

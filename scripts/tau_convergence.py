@@ -45,7 +45,9 @@ def main(argv=None) -> int:
         return 2
     horizon = base["horizon"]["N"] * base["horizon"]["tau"]
     taus = sorted(set(args.taus), reverse=True)
-    spec = {"job": "solve", "base": str(Path(args.config).resolve()), "set": args.overrides, "combine": "zip",
+    # each cell the search at its own step alone, as sweeps/tau.yaml (eyehand-solve refines by default: docs/convergence.md)
+    spec = {"job": "solve", "base": str(Path(args.config).resolve()), "set": ["horizon.refine_levels=0"] + args.overrides,
+            "combine": "zip",
             "axes": {"horizon.tau": taus, "horizon.N": [int(round(horizon / tau)) for tau in taus]}, "report": "tau"}
     code = run_spec(spec, "tau", args.out, args.docs, args.workers, args.scheduler)
     if code not in (0, 1):  # the sweep's or the report's error (it printed it); 1: a cell did not converge

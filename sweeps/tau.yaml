@@ -8,4 +8,5 @@ axes:
   horizon.tau: [0.04, 0.02, 0.01, 0.005]
   horizon.N: [75, 150, 300, 600]
 combine: zip
+set: [horizon.refine_levels=0]  # each cell the search at its own step alone (eyehand-solve now refines: docs/convergence.md)
 report: tau

@@ -20,7 +20,7 @@ from figures import assert_plane_shows, assert_time_shows, assert_uncertainty_sh
 
 ROOT = Path(__file__).resolve().parent.parent
 REGIMES = ROOT / "configs" / "regimes"
-COARSE = ["horizon.tau=0.04", "horizon.N=75", "solver.verbose=0"]
+COARSE = ["horizon.tau=0.04", "horizon.N=75", "solver.verbose=0", "horizon.refine_levels=0"]  # the search's own step
 
 
 def solve(tmp_dir: Path, cache_dir, path=None, overrides=(), animate=False):

@@ -196,7 +196,8 @@ def test_compare_config_error_exits_2(tmp_path, cheap):
 
 # one saccadic start (the first order, one lead time), so that the eye moves and the latency matters
 ONE_START = ["search.enabled=true", "search.include_plain=false", "search.orders=[[first_gate, second_gate, target]]",
-             "search.lead_times_s=[1.0]", "search.target_delays_s=[0.0]", "solver.max_iterations=3"]
+             "search.lead_times_s=[1.0]", "search.target_delays_s=[0.0]", "solver.max_iterations=3",
+             "horizon.refine_levels=0"]
 
 
 def _sets(items):

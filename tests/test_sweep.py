@@ -266,7 +266,7 @@ def test_the_correlated_report_s_rows_are_what_its_cells_files_say(client, cheap
 
     wide = ["scene.gates.left=[[0.39, 0.7], [0.49, 0.7]]", "scene.gates.right=[[0.60, 0.4], [0.70, 0.4]]"]
     search = ["search.enabled=true", "search.lead_times_s=[1.0]", "search.target_delays_s=[0.0]",
-              "search.routes=[[through, through]]", "search.refine_plans=0"]  # 3 starts: the gates fixated
+              "search.routes=[[through, through]]", "search.refine_plans=0", "horizon.refine_levels=0"]  # 3 starts: the gates fixated
     raw = {"job": "solve", "set": cheap + search, "report": "correlated",
            "configs": [{"name": "narrow"}, {"name": "wide", "set": wide}]}
     out = tmp_path / "sweep"
