@@ -90,7 +90,8 @@ def test_converged_solve_exits_0_with_the_output_contract(tmp_path, cheap, refer
     np.testing.assert_allclose(sol["variance"], problem.split(X)[1], rtol=1e-9, atol=0)
     assert summary["cost"] == pytest.approx(runs["ddp"].cost, rel=1e-9)
     resolved = yaml.safe_load((out / "config.yaml").read_text())
-    assert resolved["horizon"] == {"tau": 0.075, "N": 40} and resolved["search"]["enabled"] is False
+    assert resolved["horizon"] == {**load_config(None)["horizon"], "tau": 0.075, "N": 40}  # no search: no refinement
+    assert resolved["search"]["enabled"] is False
     assert load_config(out / "config.yaml") == load_config(None, ["horizon.N=40", "horizon.tau=0.075",
                                                                    "search.enabled=false", "codegen.flags=-O0",
                                                                    "output.figures=false", "solver.verbose=0",

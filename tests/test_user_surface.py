@@ -193,7 +193,7 @@ def test_written_config_reproduces_a_run_with_an_empty_section(capsys, cheap, tm
     default = load_config(None)
     assert written["model"] == default["model"]  # not `model: {}`
     again = load_config(out / "config.yaml")
-    assert again["model"] == default["model"] and again["horizon"] == {"tau": 0.075, "N": 40}
+    assert again["model"] == default["model"] and again["horizon"] == {**default["horizon"], "tau": 0.075, "N": 40}
 
 
 # 5. values that pass validation but crash later -----------------------------------------------
