@@ -179,7 +179,9 @@ def solve(config: str | Path | dict | None = None, overrides: dict | list | tupl
     cfg, run_dir, staging = _stage(cfg, path, out, overwrite, write)
     out_run = _finish(run_dir, staging, cfg, lambda: run_solve(cfg, path, echo=echo, write_dir=staging))
     arrays = out_run.arrays if out_run.arrays is not None else {}
-    return Run(config=cfg, summary=out_run.summary, arrays=dict(arrays), out_dir=out_run.out_dir if write else None)
+    # the config of the plan (a refined run's at its finest step, as its config.yaml)
+    return Run(config=out_run.config, summary=out_run.summary, arrays=dict(arrays),
+               out_dir=out_run.out_dir if write else None)
 
 
 def compare(config: str | Path | dict | None = None, overrides: dict | list | tuple | None = None,

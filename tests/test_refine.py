@@ -193,6 +193,7 @@ def test_a_refined_run_s_directory_is_at_its_finest_step(tmp_path, refined):
     rec = summary["discretisation"]
     assert (rec["search_tau"], rec["search_N"]) == (0.1, 30)
     assert runs.read_run_solution(tmp_path / "run")["controls"].shape == (written["horizon"]["N"], 6)
+    assert run.config == written  # the in-memory run (eyehand_casadi.solve's Run.config) as its config.yaml
     trials = ["simulate.trials=2", "simulate.workers=1", "simulate.policy=open_loop", "output.figures=false"]
     original = load_config(None, CHEAP + trials + [f"output.dir={tmp_path / 'sim0'}"])
     with pytest.raises(ConfigError, match=r"^--from: .* refined to tau 0.05 s \(N 60\); pass the config it states"):

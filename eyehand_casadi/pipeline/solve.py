@@ -25,13 +25,15 @@ SUMMARY_METRICS = ("fixations", "fixation_order", "gaze_lead_s", "gates_passed",
 
 @dataclass
 class RunOutput:
-    """A finished solve: its problem, result, summary.json's content, directory and arrays."""
+    """A finished solve: its problem, result, summary.json's content, directory and arrays, and
+    the config written as config.yaml (refined: at the finest level's step)."""
 
     problem: EyeHandProblem
     result: SolverResult
     summary: dict
     out_dir: Path
     arrays: dict | None = None
+    config: dict | None = None
 
 
 def base_summary(s: RunSettings, result: SolverResult, info: BuildInfo) -> dict:
@@ -144,4 +146,4 @@ def run_solve(cfg: dict, config_path: str | None, echo=log, write_dir: Path | No
                               for p in write_figures(run.write_dir, s.output, arrays, metrics, plan.result)]
     runs.write_solve(run.write_dir, s.config, arrays, summary)
     _report(summary, plan.result, echo)
-    return RunOutput(problem, plan.result, summary, run.out_dir, arrays)
+    return RunOutput(problem, plan.result, summary, run.out_dir, arrays, s.config)
