@@ -65,6 +65,7 @@ nav:
       - The default scene: results/default-scene.md
       - Is it the optimum?: results/optimality.md
       - The time step: results/time-step.md
+      - Refinement to convergence: convergence.md
       - The 12 scenes: results/scenes.md
       - Correlated uncertainty: results/correlated.md
       - Parameter regimes: results/regimes.md
