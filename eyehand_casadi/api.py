@@ -187,9 +187,13 @@ def compare(config: str | Path | dict | None = None, overrides: dict | list | tu
             solvers=("ipopt",), cold: bool = True, echo=print) -> dict:
     """DDP against the NLP solvers (see eyehand-compare); returns comparison.json's report."""
     from .pipeline import check_compare_config, run_compare
+    from .pipeline.compare import check_compare_solvers
 
     cfg, path = _with_overrides(config, overrides)
     check_compare_config(cfg)  # before anything is built or written
+    solvers = check_compare_solvers(solvers)
+    if not isinstance(cold, bool):
+        raise config_mod.ConfigError(f"cold: expected True or False, got {cold!r:.40}")
     cfg, run_dir, staging = _stage(cfg, path, out, overwrite, write, suffix="-compare")
     return _finish(run_dir, staging, cfg,
                    lambda: run_compare(cfg, path, solvers=tuple(solvers), cold=cold, echo=echo, write_dir=staging))
@@ -231,8 +235,9 @@ def simulate(config: str | Path | dict | None = None, overrides: dict | list | t
 
 def load(run_dir: str | Path) -> Run:
     """The Run of a directory written by eyehand-solve (or solve): config.yaml, summary.json,
-    solution.npz."""
+    solution.npz.  A directory that is not one, or a file of it that is damaged, is a ConfigError
+    with one line naming the file (runs.read_json, runs.read_solution: no pickles, headers checked)."""
     d = Path(run_dir)
     runs.check_solve_dir(d)
-    cfg = config_mod.load_config(d / runs.CONFIG)
+    cfg = config_mod.load_config(d / runs.CONFIG, run_directory=True)
     return Run(config=cfg, summary=runs.read_summary(d).data, arrays=runs.read_run_solution(d), out_dir=d)

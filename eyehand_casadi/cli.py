@@ -11,6 +11,8 @@ Exit codes (also in --help and the README):
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 import tempfile
 import traceback
@@ -30,7 +32,8 @@ EXIT_CODES_HELP = """exit codes:
      plans converged)
   1  the solver did not converge (eyehand-compare: the solvers do not agree; eyehand-simulate: a
      plan did not converge, its trials are still written)
-  2  a mistake in the config, the command line or --out: one line "error: <key>: <what was expected>"
+  2  a mistake in the config, the command line, --out, --scheduler or the environment's EYEHAND_*
+     settings: one line "error: <key>: <what was expected>"
   3  internal error (a bug): one line "internal error: ..."; the traceback is in traceback.txt of the
      run directory (or on stderr with --debug)
 
@@ -68,6 +71,9 @@ def _common_parser(prog: str, description: str) -> argparse.ArgumentParser:
     ap.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out")
     ap.add_argument("--quiet", action="store_true", help="no iteration table")
     ap.add_argument("--debug", action="store_true", help="on an internal error, print the traceback")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="the dask scheduler of search.executor / simulate.executor dask, tcp:// or tls://HOST:PORT "
+                         "(default: $EYEHAND_SCHEDULER; a config cannot name one, docs/security.md)")
     return ap
 
 
@@ -99,10 +105,29 @@ def _internal_error(e: BaseException, debug: bool) -> int:
     return EXIT_INTERNAL
 
 
+@contextlib.contextmanager
+def _scheduler_from(args):
+    """--scheduler as $EYEHAND_SCHEDULER while the command runs (where the pipeline looks for it),
+    restored after (the entry points also run in-process, from tests and scripts)."""
+    from .trust import ENV_SCHEDULER
+
+    given, before = getattr(args, "scheduler", None), os.environ.get(ENV_SCHEDULER)
+    if given:
+        os.environ[ENV_SCHEDULER] = given
+    try:
+        yield
+    finally:
+        if given and before is None:
+            os.environ.pop(ENV_SCHEDULER, None)
+        elif given:
+            os.environ[ENV_SCHEDULER] = before
+
+
 def _run(args, body) -> int:
     """body() -> exit code, with the user-error / internal-error / interrupt policy of the CLI."""
     try:
-        return body()
+        with _scheduler_from(args) if hasattr(args, "config") else contextlib.nullcontext():
+            return body()
     except (ConfigError, OutputError) as e:
         print(f"error: {one_line(e)}", file=sys.stderr)
         return EXIT_USAGE
@@ -228,7 +253,8 @@ def sweep_main(argv=None) -> int:
                  epilog=SWEEP_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("spec", help="the sweep's spec (YAML; see sweeps/ and the README)")
     ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="an existing dask scheduler, tcp://HOST:PORT (default: an embedded LocalCluster)")
+                    help="an existing dask scheduler, tcp:// or tls://HOST:PORT (default: $EYEHAND_SCHEDULER, else an "
+                         "embedded LocalCluster)")
     ap.add_argument("--workers", type=int, default=None, metavar="K",
                     help="worker processes of the embedded LocalCluster (default: one per core)")
     ap.add_argument("--out", default=None, help="output directory (default: runs/<spec name>)")
@@ -247,14 +273,18 @@ def sweep_main(argv=None) -> int:
         from .sweep import expand, read_spec
         from .sweep.runner import check_out, sweep_client, run_sweep
 
-        if args.workers is not None and (args.workers < 1 or args.scheduler):
-            raise ConfigError("--workers: expected an integer >= 1, and no --scheduler (the cluster has its workers)")
+        from .trust import ENV_SCHEDULER, scheduler_address
+
+        address = scheduler_address(args.scheduler)
+        if args.workers is not None and (args.workers < 1 or address):
+            raise ConfigError("--workers: expected an integer >= 1, and no --scheduler or $EYEHAND_SCHEDULER "
+                              "(the cluster has its workers)")
         spec = read_spec(args.spec)
         spec = dataclasses.replace(spec, overrides=spec.overrides + [parse_override(t) for t in args.set])
         cells = expand(spec)
         out = Path(args.out) if args.out else Path("runs") / Path(args.spec).stem
         check_out(out, args.resume)
-        with sweep_client(args.scheduler, args.workers) as client:
+        with sweep_client(address, args.workers, "--scheduler" if args.scheduler else ENV_SCHEDULER, len(cells)) as client:
             res = run_sweep(cells, out, client=client, resume=args.resume, progress=not args.quiet,
                             spec={"spec": str(Path(args.spec).resolve()), "report": spec.report, "job": spec.job,
                                   "set": args.set})

@@ -5,6 +5,10 @@ it with the system compiler and loads each function back with casadi.external.  
 cached in a user cache directory under a key that hashes the serialized functions, the flags,
 the compiler's identity and the CasADi version, so a second run compiles nothing.
 
+What runs and what loads (docs/security.md): the compiler is one program and the flags are
+among trust.FLAG_RULES (both from the user's environment through pipeline.settings.codegen_options, never
+from a config), and the cache must be a directory only its user can write (trust.trusted_cache).
+
 Safety of the cache: a library is built in a private temporary directory and moved into place
 with os.replace (atomic on one file system), and its SHA-256 is recorded in a manifest written
 the same way after it.  A cached library is used only when its manifest exists and its hash
@@ -36,6 +40,7 @@ import casadi as ca
 import numpy as np
 
 from .io import remove_stale, write_bytes_atomic
+from .trust import check_compiler, check_flags, trusted_cache, trusted_file, without_others_write
 
 
 @dataclass
@@ -63,9 +68,9 @@ class CodegenOptions:
 
     # Generate C and compile it; False evaluates with CasADi's virtual machine.
     enabled: bool = True
-    # The C compiler command (split like a shell command line).
+    # The C compiler: one program (trust.check_compiler); set by EYEHAND_CC, not by a config.
     compiler: str = "cc"
-    # Flags of the derivative library and the compiled DDP iteration.  Measured (README,
+    # Flags of the derivative library and the compiled DDP iteration (EYEHAND_CFLAGS; trust.FLAG_RULES).  Measured (README,
     # scripts/codegen_flags.py): -O2 evaluates 1.5x faster than -O1 for about the same compile time.
     flags: str = "-O2"
     # Belief full: also compile the problem's own derivative library (2.6 MB of C, ~90 s at -O2 on
@@ -74,7 +79,8 @@ class CodegenOptions:
     # the choice for the old 31 MB MX-AD file.)
     compile_full: bool = False
     flags_full: str = "-O2"
-    # None: $XDG_CACHE_HOME/eyehand-casadi or ~/.cache/eyehand-casadi.
+    # None: $XDG_CACHE_HOME/eyehand-casadi or ~/.cache/eyehand-casadi; set by EYEHAND_CACHE_DIR, not by
+    # a config.  It must be a directory only its user can write (trust.trusted_cache).
     cache_dir: str | None = None
     # The compiled DDP iteration's stage loops (a few loops of hand-written C).
     driver_flags: str = "-O2"
@@ -89,17 +95,17 @@ class CodegenOptions:
 
 
 def default_cache_dir() -> Path:
+    """$XDG_CACHE_HOME/eyehand-casadi, else ~/.cache/eyehand-casadi ($EYEHAND_CACHE_DIR, when set,
+    reaches CodegenOptions.cache_dir through trust.toolchain)."""
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "eyehand-casadi"
 
 
 def compiler_identity(compiler: str) -> str | None:
-    """The first line of `compiler --version`, or None if the compiler cannot be run."""
-    try:
-        argv = shlex.split(compiler)
-    except ValueError:  # unbalanced quotes
-        return None
-    if not argv or shutil.which(argv[0]) is None:
+    """The first line of `compiler --version`, or None if the compiler cannot be run (TrustError
+    when it is not one program)."""
+    argv = [check_compiler(compiler, "compiler")]
+    if shutil.which(argv[0]) is None:
         return None
     try:
         out = subprocess.run(argv + ["--version"], capture_output=True, text=True, timeout=30)
@@ -132,8 +138,10 @@ def _load(names, lib: Path) -> dict[str, ca.Function]:
     return {name: ca.external(name, str(lib)) for name in names}
 
 
-def _valid_entry(lib: Path, manifest: Path) -> bool:
-    if not (lib.is_file() and manifest.is_file()):
+def verified_entry(lib: Path, manifest: Path) -> bool:
+    """A cached library may be loaded: it and its manifest are files of this user that no one
+    else can write, and the SHA-256 of the library's bytes is the one recorded when it was built."""
+    if not (trusted_file(lib) and trusted_file(manifest)):
         return False
     try:
         meta = json.loads(manifest.read_text())
@@ -169,7 +177,8 @@ def _build(functions: dict[str, ca.Function], name: str, compiler: str, flags: s
         cg.generate(tmp + os.sep)
         c_file = Path(tmp) / f"{name}.c"
         out = Path(tmp) / f"{name}.so"
-        cmd = shlex.split(compiler) + shlex.split(flags) + ["-shared", "-fPIC", "-o", str(out), str(c_file), "-lm"]
+        cmd = [check_compiler(compiler, "compiler")] + check_flags(flags, "flags") + [
+            "-shared", "-fPIC", "-o", str(out), str(c_file), "-lm"]
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
             err = (res.stderr or res.stdout).strip().splitlines()
@@ -179,9 +188,16 @@ def _build(functions: dict[str, ca.Function], name: str, compiler: str, flags: s
         _check_library(functions, out)
         # Move the finished library into place first, then the manifest that vouches for it: a
         # reader that finds a manifest always finds the library it describes.
+        without_others_write(out)
         os.replace(out, lib)
         meta = dict(meta, sha256=sha256_file(lib), c_bytes=c_file.stat().st_size)
-        write_bytes_atomic(manifest, json.dumps(meta, indent=1).encode())
+        publish_manifest(manifest, meta)
+
+
+def publish_manifest(manifest: Path, meta: dict):
+    """The manifest written whole, then made unwritable by other users (verified_entry checks it)."""
+    write_bytes_atomic(manifest, json.dumps(meta, indent=1).encode())
+    without_others_write(manifest)
 
 
 def compile_functions(
@@ -194,20 +210,15 @@ def compile_functions(
 ) -> tuple[dict[str, ca.Function], BuildInfo]:
     """Compiled versions of `functions` (same names and signatures) and how they were obtained."""
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
-    cache = Path(cache_dir) if cache_dir else default_cache_dir()
+    check_flags(flags, "flags")
+    cache = trusted_cache(Path(cache_dir) if cache_dir else default_cache_dir())
     remove_stale(cache, ("*-build-*", ".*.tmp*"))
     comp_id = compiler_identity(compiler)
     if comp_id is None:
         msg = f"warning: C compiler {compiler!r} not found; evaluating derivatives with CasADi's virtual machine (slower)"
         log(msg)
         return dict(functions), BuildInfo(False, False, 0.0, 0.0, None, None, compiler, flags, msg)
-    try:
-        key = cache_key(functions, comp_id, flags)
-        shlex.split(flags)
-    except ValueError as e:  # unbalanced quotes in the flags
-        msg = f"warning: code generation failed (flags {flags!r}: {e}); evaluating derivatives with CasADi's virtual machine"
-        log(msg)
-        return dict(functions), BuildInfo(False, False, 0.0, 0.0, None, None, compiler, flags, msg)
+    key = cache_key(functions, comp_id, flags)
     lib = cache / f"{name}-{key[:20]}.so"
     manifest = lib.with_suffix(".json")
     meta = {"name": name, "key": key, "compiler": comp_id, "flags": flags, "casadi": ca.__version__,
@@ -241,7 +252,7 @@ def build_lock(lib: Path):
 
 def _load_or_build(functions, name, compiler, flags, lib, manifest, meta, key, comp_id, log):
     try:
-        valid = _valid_entry(lib, manifest)
+        valid = verified_entry(lib, manifest)
         exists = lib.exists()
     except OSError:  # cache_dir below a file, unreadable
         valid = exists = False
@@ -254,7 +265,7 @@ def _load_or_build(functions, name, compiler, flags, lib, manifest, meta, key, c
         except RuntimeError:
             log(f"warning: cached library {lib} failed to load; rebuilding")
     elif exists:
-        log(f"warning: cached library {lib} does not match its manifest; rebuilding")
+        log(f"warning: cached library {lib} does not match its manifest (or is writable by others); rebuilding")
 
     t0 = time.perf_counter()
     try:

@@ -109,6 +109,83 @@ def write_npz_atomic(path, **arrays) -> Path:
 
 
 # ------------------------------------------------------------------------------------------------
+# Reading files that may come from someone else (a run directory, a plan): whole or a ReadError.
+MAX_NPZ_BYTES = 1 << 32  # 4 GiB of arrays; a solution.npz at N = 150, belief full, is ~30 MB
+MAX_JSON_BYTES = 1 << 26
+
+
+class ReadError(ValueError):
+    """A file that cannot be read as what it should be (one line naming the file)."""
+
+
+def _regular_file(path, name: str):
+    """ReadError unless `path` is a regular file (a device such as /dev/zero never ends)."""
+    import stat
+
+    if not stat.S_ISREG(os.stat(path).st_mode):
+        raise ReadError(f"{name}: not a regular file")
+
+
+def _npy_header(fh):
+    """(shape, dtype) of the .npy member open in `fh`, from its header alone."""
+    version = np.lib.format.read_magic(fh)
+    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+    shape, _, dtype = read(fh)
+    return shape, dtype
+
+
+def check_npz(path: str | Path):
+    """ReadError unless `path` is an .npz archive whose members may be loaded: each member's
+    header checked first, no pickled objects, and no more bytes declared than the member holds (a
+    header that declares a huge shape would otherwise make numpy allocate it: MemoryError).  The
+    loading itself is runs.read_solution's (the one reader of a solution.npz)."""
+    import zipfile
+
+    name = str(path)
+    try:
+        _regular_file(path, name)
+        with zipfile.ZipFile(path) as zf:
+            total = 0
+            for info in zf.infolist():
+                with zf.open(info) as fh:
+                    shape, dtype = _npy_header(fh)
+                    header = fh.tell()
+                if dtype.hasobject:
+                    raise ReadError(f"{name}: {info.filename} holds Python objects (pickles), not numbers")
+                nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+                if nbytes > info.file_size - header:
+                    raise ReadError(f"{name}: {info.filename} declares {shape} {dtype} "
+                                    f"({nbytes} bytes) in {info.file_size} bytes: a damaged archive")
+                total += nbytes
+                if total > MAX_NPZ_BYTES:
+                    raise ReadError(f"{name}: more than {MAX_NPZ_BYTES} bytes of arrays")
+    except ReadError:
+        raise
+    except FileNotFoundError:
+        raise ReadError(f"{name}: not found")
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, TypeError, OverflowError) as e:
+        raise ReadError(f"{name}: not a readable .npz archive ({error_summary(e, limit=160)})")
+
+
+def read_json(path: str | Path):
+    """The JSON of a file (at most MAX_JSON_BYTES); ReadError, one line, for anything else."""
+    name = str(path)
+    try:
+        _regular_file(path, name)
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_JSON_BYTES + 1)
+        if len(data) > MAX_JSON_BYTES:
+            raise ReadError(f"{name}: larger than {MAX_JSON_BYTES} bytes")
+        return json.loads(data.decode("utf-8"))
+    except ReadError:
+        raise
+    except FileNotFoundError:
+        raise ReadError(f"{name}: not found")
+    except (OSError, ValueError, RecursionError) as e:  # JSONDecodeError, UnicodeDecodeError are ValueErrors
+        raise ReadError(f"{name}: not readable JSON ({error_summary(e, limit=160)})")
+
+
+# ------------------------------------------------------------------------------------------------
 # Leftovers of killed processes.
 _PID_TAG = re.compile(r"(?:\.tmp|-build-|\.staging-|\.old-)(\d+)[.-]")
 STALE_UNTAGGED_S = 3600.0  # an untagged leftover (older versions) is stale after an hour
@@ -157,6 +234,39 @@ class OutputError(ValueError):
     """An output directory that cannot be used (exit code 2, like a config mistake)."""
 
 
+def recover_moved_aside(final: str | Path) -> list[Path]:
+    """Undo what a killed --overwrite left at `final`: the old run of a `.<name>.old-<pid>-*`
+    directory whose process is gone goes back to `final` if the new run never landed there
+    (`final` missing), else it is removed.  Returns the directories dealt with."""
+    final = Path(final)
+    done = []
+    if not final.parent.is_dir():
+        return done
+    for aside in sorted(final.parent.glob(f".{final.name}.old-*")):
+        m = _PID_TAG.search(aside.name)
+        if m is None or _alive(int(m.group(1))) or not aside.is_dir() or aside.is_symlink():
+            continue
+        try:
+            moved = aside / final.name
+            if moved.is_dir() and not (final.exists() or final.is_symlink()):
+                os.replace(moved, final)
+            shutil.rmtree(aside)
+            done.append(aside)
+        except OSError:
+            continue
+    return done
+
+
+def check_not_below_a_file(path: str | Path, key: str = "--out"):
+    """OutputError when `path` (not yet made) would lie below a file (--out ok.yaml/sub)."""
+    path = Path(path)
+    above = path.parent
+    while not (above.exists() or above.is_symlink()) and above != above.parent:
+        above = above.parent
+    if not above.is_dir():
+        raise OutputError(f"{key}: expected a directory, {path} lies below {above}, a file")
+
+
 class RunDirectory:
     """The directory of one run, published as a whole.
 
@@ -165,6 +275,9 @@ class RunDirectory:
     every file into (which proves the place writable).  publish(): renames the staging directory
     onto `final`; an existing `final` (allowed by `overwrite`) is first renamed aside and removed
     after, so `final` never holds files of two runs.  discard(): removes the staging directory.
+    A process killed between the two renames leaves no `final`, the old run aside: the next
+    stage() of that place puts it back (recover_moved_aside), so a kill at any point leaves the old
+    run or the new one whole.
     """
 
     def __init__(self, final: str | Path, overwrite: bool = False, key: str = "--out"):
@@ -187,18 +300,15 @@ class RunDirectory:
                 raise self._error(f"{final} exists and is not empty (a directory holds one run: "
                                   "choose a new --out, or pass --overwrite to replace it)")
             return
-        above = final.parent
-        while not (above.exists() or above.is_symlink()) and above != above.parent:
-            above = above.parent
-        if not above.is_dir():
-            raise self._error(f"expected a directory, {final} lies below {above}, a file")
+        check_not_below_a_file(final, self.key)
 
     def stage(self) -> Path:
+        recover_moved_aside(self.final)
         self._check()
         parent = self.final.parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
-            remove_stale(parent, (f".{self.final.name}.staging-*", f".{self.final.name}.old-*"))
+            remove_stale(parent, (f".{self.final.name}.staging-*",))
             self.staging = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.staging-{os.getpid()}-", dir=parent))
             os.chmod(self.staging, 0o777 & ~_umask())
         except OSError as e:

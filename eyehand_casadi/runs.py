@@ -12,7 +12,6 @@ read through it.
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import os
 import stat
 import zipfile
@@ -22,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError, clip, show
-from .io import write_bytes_atomic, write_json_atomic, write_npz_atomic, write_yaml_atomic
+from .io import ReadError, check_npz, read_json as read_json_file, write_bytes_atomic, write_json_atomic, write_npz_atomic, write_yaml_atomic
 
 CONFIG = "config.yaml"
 SOLUTION = "solution.npz"
@@ -92,6 +91,11 @@ def write_failure(out_dir: Path, cfg: dict, traceback_text: str) -> Path:
     return write_bytes_atomic(out_dir / TRACEBACK, traceback_text.encode())
 
 
+# No solve gives a number beyond this (the config's bound, config.schema.MAX_MAGNITUDE, too):
+# gains of 1e300 would overflow the closed loop.
+MAX_MAGNITUDE = 1e12
+
+
 # ------------------------------------------------------------------------------------------------
 # Readers
 # ------------------------------------------------------------------------------------------------
@@ -99,14 +103,17 @@ def read_solution(path, key: str, want: dict[str, tuple] | None = None, required
                   hints: dict[str, str] | None = None) -> dict:
     """Every array of a solution.npz, those named in `want` checked: numbers of exactly that shape
     (no transposes), finite, as floats; the `required` ones present (a missing one's message gets
-    `hints[name]`).  The file must be a regular .npz without pickled objects.  Anything else is a
-    ConfigError on `key` (the config key or option that named the file)."""
+    `hints[name]`).  The file must be a regular .npz without pickled objects whose members' headers
+    match their sizes (io.check_npz).  Numbers beyond MAX_MAGNITUDE (gains of 1e300) are refused
+    too: no solve gives them, and they overflow the closed loop.  Anything else is a ConfigError on
+    `key` (the config key or option that named the file)."""
     name = show(str(path))
     try:
         if not stat.S_ISREG(os.stat(path).st_mode):
             raise ConfigError(f"{key}: {name} is not a regular file")
         if not zipfile.is_zipfile(path):
             raise ConfigError(f"{key}: expected a solution.npz written by eyehand-solve, {name} is not an .npz archive")
+        check_npz(path)
         with np.load(path, allow_pickle=False) as data:
             missing = [k for k in required if k not in data.files]
             if missing:
@@ -120,7 +127,9 @@ def read_solution(path, key: str, want: dict[str, tuple] | None = None, required
         raise ConfigError(f"{key}: {name} not found")
     except OSError as e:
         raise ConfigError(f"{key}: cannot read {name} ({e.strerror or e})")
-    except (ValueError, zipfile.BadZipFile, EOFError) as e:  # pickled objects, a damaged archive
+    except ReadError as e:  # pickled objects, a header declaring a huge shape
+        raise ConfigError(f"{key}: cannot read it as a solution.npz ({clip(str(e), 200)})")
+    except (ValueError, zipfile.BadZipFile, EOFError) as e:  # a damaged archive
         raise ConfigError(f"{key}: cannot read {name} as a solution.npz ({clip(str(e).splitlines()[0] if str(e) else type(e).__name__)})")
     return {k: _checked(arr, k, want[k], key, name) if k in (want or {}) else arr for k, arr in arrays.items()}
 
@@ -134,6 +143,8 @@ def _checked(arr: np.ndarray, k: str, shape: tuple, key: str, name: str) -> np.n
     arr = arr.astype(float)
     if not np.all(np.isfinite(arr)):
         raise ConfigError(f"{key}: {name}: expected finite {k}, got NaN or infinite entries")
+    if np.abs(arr).max(initial=0.0) > MAX_MAGNITUDE:
+        raise ConfigError(f"{key}: {name}: expected {k} of magnitude at most {MAX_MAGNITUDE:g}, got {np.abs(arr).max():.3g}")
     return arr
 
 
@@ -172,17 +183,24 @@ def missing_files(run_dir: Path, names: tuple[str, ...] = SOLVE_FILES) -> list[s
 
 def check_solve_dir(run_dir: Path):
     """A run directory of eyehand-solve (config.yaml, summary.json, solution.npz), else
-    FileNotFoundError saying what is missing (and pointing at traceback.txt of a failed run)."""
+    a ConfigError saying what is missing (and pointing at traceback.txt of a failed run)."""
     d = Path(run_dir)
     missing = missing_files(d)
     if missing:
         why = " (a failed run: see traceback.txt)" if (d / TRACEBACK).is_file() else ""
-        raise FileNotFoundError(f"{d}: not a run directory of eyehand-solve, no {', '.join(missing)}{why}")
+        raise ConfigError(f"{d}: not a run directory of eyehand-solve, no {', '.join(missing)}{why}")
 
 
 def read_json(path: Path) -> dict:
-    """A JSON file of a run (summary.json, comparison.json, simulation.json, dense.json)."""
-    return json.loads(Path(path).read_text())
+    """A JSON mapping of a run (summary.json, comparison.json, simulation.json, dense.json), read
+    by io.read_json (bounded, a regular file); a damaged one is a one-line ConfigError."""
+    try:
+        data = read_json_file(path)
+    except ReadError as e:
+        raise ConfigError(str(e))
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping, got {type(data).__name__}")
+    return data
 
 
 def read_summary(run_dir: Path) -> Summary:

@@ -161,8 +161,8 @@ def fit_exponent(Ns, ts) -> float | None:
 # ------------------------------------------------------------------------------------------------
 def make_cfg(args, extra: list[str]) -> dict:
     sets = list(args.set) + extra
-    if args.cache_dir:
-        sets.append(f"codegen.cache_dir={args.cache_dir}")
+    if args.cache_dir:  # the code cache is the environment's (a config cannot name it: docs/security.md)
+        os.environ["EYEHAND_CACHE_DIR"] = str(args.cache_dir)
     return config_mod.load_config(args.config, sets)
 
 
@@ -339,18 +339,27 @@ def scaling(args, base_sets, beliefs, Ns, scale_tau, horizon_s, max_iter_full, f
 def measure_full_compile(args) -> dict:
     """The full belief's compiled DDP iteration (the config's method and regularization) built once
     in a fresh cache: generation + compilation time and the generated C's size."""
+    before = os.environ.get("EYEHAND_CACHE_DIR")
     with tempfile.TemporaryDirectory(prefix="bench-full-") as tmp:
-        cfg = config_mod.load_config(args.config, list(args.set) + ["belief=full", "horizon.N=150",
-                                                                     f"codegen.cache_dir={tmp}"])
-        t0 = time.perf_counter()
-        _, _, _, iters = prepare(cfg, (cfg["solver"]["name"] if cfg["solver"]["name"] in ("ddp", "ilqr") else "ddp",))
-        it = next(iter(iters.values()))
-        if it is None:
-            return {"compiled": False, "flags": cfg["codegen"]["flags"], "build_s": None, "wall_s": None, "c_bytes": None}
-        meta = json.loads(Path(it.build_info["library"]).with_suffix(".json").read_text())
-        return {"compiled": True, "flags": it.build_info["flags"], "build_s": it.build_info["kernel_build_time_s"],
-                "wall_s": time.perf_counter() - t0, "c_bytes": meta.get("c_bytes"),
-                "library_bytes": Path(it.build_info["library"]).stat().st_size}
+        os.environ["EYEHAND_CACHE_DIR"] = tmp
+        try:
+            return _full_compile(args)
+        finally:
+            os.environ.pop("EYEHAND_CACHE_DIR") if before is None else os.environ.update(EYEHAND_CACHE_DIR=before)
+
+
+def _full_compile(args) -> dict:
+    """measure_full_compile in the cache the environment names now."""
+    cfg = config_mod.load_config(args.config, list(args.set) + ["belief=full", "horizon.N=150"])
+    t0 = time.perf_counter()
+    _, _, _, iters = prepare(cfg, (cfg["solver"]["name"] if cfg["solver"]["name"] in ("ddp", "ilqr") else "ddp",))
+    it = next(iter(iters.values()))
+    if it is None:
+        return {"compiled": False, "flags": codegen_options(cfg).flags, "build_s": None, "wall_s": None, "c_bytes": None}
+    meta = json.loads(Path(it.build_info["library"]).with_suffix(".json").read_text())
+    return {"compiled": True, "flags": it.build_info["flags"], "build_s": it.build_info["kernel_build_time_s"],
+            "wall_s": time.perf_counter() - t0, "c_bytes": meta.get("c_bytes"),
+            "library_bytes": Path(it.build_info["library"]).stat().st_size}
 
 
 def timed(fn, repeats: int) -> tuple[float, list, object]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 from eyehand_casadi.sweep.registry import Study
 
 from .correlated import correlated_report
-from .dense import dense_job, dense_report
+from .dense import check_dense_options, dense_job, dense_report
 from .regimes import regimes_report
 from .scenes import scenes_report
 from .tau import tau_report
@@ -23,5 +23,6 @@ from .tau import tau_report
 README_TABLES = ("scenes", "regimes", "dense", "correlated", "tau")
 REPORTS = {"scenes": scenes_report, "regimes": regimes_report, "dense": dense_report,
            "correlated": correlated_report, "tau": tau_report}
-STUDY = Study("studies", jobs={"dense": dense_job}, job_options={"dense": ("starts",)}, reports=REPORTS,
+STUDY = Study("studies", jobs={"dense": dense_job}, job_options={"dense": ("starts",)},
+              option_checks={"dense": check_dense_options}, reports=REPORTS,
               tables=README_TABLES)

@@ -83,11 +83,17 @@ def dense_fields(check: dict) -> dict:
             "search_plans": check["search_plans"], "dense_converged": check["dense_converged"]}
 
 
-def dense_job(cfg: dict, options: dict, write_dir: Path) -> dict:
-    """The sweep job `dense` (option `starts`, default 200): check_scene's check, as dense.json."""
+def check_dense_options(options: dict):
+    """The dense job's option `starts`: an integer from 0 to 100000 (checked with the spec)."""
     starts = options.get("starts", 200)
     if not (isinstance(starts, int) and not isinstance(starts, bool) and 0 <= starts <= 100_000):
         raise ConfigError("options.starts: the job dense has one option, starts: an integer from 0 to 100000")
+
+
+def dense_job(cfg: dict, options: dict, write_dir: Path) -> dict:
+    """The sweep job `dense` (option `starts`, default 200): check_scene's check, as dense.json."""
+    check_dense_options(options)
+    starts = options.get("starts", 200)
     check = check_scene(cfg, starts)
     runs.write_dense(write_dir, cfg, check)
     return dense_fields(check)

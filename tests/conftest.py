@@ -26,15 +26,19 @@ def coarse_cfg(default_cfg, cache_dir):
     fresh copy per test module is not needed: its users only read it."""
     cfg = copy.deepcopy(default_cfg)
     cfg["horizon"].update(tau=0.04, N=75)
-    cfg["codegen"]["cache_dir"] = str(cache_dir)
     cfg["solver"]["verbose"] = 0
     return cfg
 
 
 @pytest.fixture(autouse=True)
-def _no_user_cache(monkeypatch, tmp_path_factory):
-    # Never write to the developer's real cache from a test.
+def _no_user_cache(monkeypatch, tmp_path_factory, cache_dir):
+    # Never write to the developer's real cache from a test; the session's one code cache comes
+    # from the environment, as a user's does (a config cannot name it: docs/security.md).  The
+    # toolchain and scheduler variables of the developer's shell do not reach the tests.
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.getbasetemp() / "xdg-cache"))
+    monkeypatch.setenv("EYEHAND_CACHE_DIR", str(cache_dir))
+    for name in ("EYEHAND_CC", "EYEHAND_CFLAGS", "EYEHAND_NLP_CFLAGS", "EYEHAND_SCHEDULER"):
+        monkeypatch.delenv(name, raising=False)
     yield
 
 

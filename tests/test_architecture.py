@@ -220,7 +220,10 @@ def test_config_options_build_the_solver_options_unchanged(default_cfg):
 
     assert ddp_options(default_cfg) == DDPOptions()
     assert nlp_options(default_cfg) == NLPOptions()
-    assert codegen_options(default_cfg) == CodegenOptions()
+    import os
+
+    # the environment's cache (conftest), nothing else: the defaults of CodegenOptions
+    assert codegen_options(default_cfg) == CodegenOptions(cache_dir=os.environ["EYEHAND_CACHE_DIR"])
     cfg = copy.deepcopy(default_cfg)
     cfg["solver"]["tol_grad"] = 1e-3
     assert ddp_options(cfg, "ilqr") == DDPOptions(method="ilqr", tol_grad=1e-3)
@@ -284,7 +287,7 @@ def test_cli_choices_are_the_solver_lists(capsys):
 # the config's schema nothing of the solvers' iterations or the simulation, and nothing below the
 # workflows knows the config's mapping (it gets typed objects, pipeline.settings).
 FLOORS = {
-    "errors": 0, "choices": 0, "io": 0, "scenes": 0,
+    "errors": 0, "choices": 0, "io": 0, "scenes": 0, "trust": 0,
     "model": 1, "runs": 1, "executors": 1,
     "ocp": 2, "analysis": 2,
     "problem": 3, "guesses": 3, "codegen": 3,

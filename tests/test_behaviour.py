@@ -25,7 +25,7 @@ COARSE = ["horizon.tau=0.04", "horizon.N=75", "solver.verbose=0"]
 
 def solve(tmp_dir: Path, cache_dir, path=None, overrides=(), animate=False):
     cfg = load_config(path, COARSE + list(overrides) + [
-        f"codegen.cache_dir={cache_dir}", f"output.dir={tmp_dir}", f"output.animate={'true' if animate else 'false'}"])
+        f"output.dir={tmp_dir}", f"output.animate={'true' if animate else 'false'}"])
     run = run_solve(cfg, str(path) if path else None, echo=lambda m: None)
     return cfg, run
 

@@ -52,7 +52,6 @@ def test_certainty_equivalent_optimum_keeps_the_eye_still(default_cfg, cache_dir
     rewards looking, so the eye's moves are pure cost and DDP removes them."""
     cfg = copy.deepcopy(default_cfg)
     cfg["horizon"].update(tau=0.075, N=40)  # the grid of test_simulate_cli: the same compiled code
-    cfg["codegen"]["cache_dir"] = str(cache_dir)
     cfg["solver"]["verbose"] = 0
     cfg["search"]["enabled"] = False
     problem, _ = build(run_settings(cfg), lambda m: None, certainty_equivalent=True)

@@ -19,11 +19,8 @@ CONTRACT = ("summary.json", "solution.npz", "config.yaml")
 
 @pytest.fixture(scope="module")
 def cheap(tmp_path_factory):
-    """--set arguments of the cheap config; one code-generation cache for the module (-O0: the
-    plumbing is under test, not the speed)."""
-    cache = tmp_path_factory.mktemp("cli-cache")
-    sets = ["horizon.N=40", "horizon.tau=0.075", "search.enabled=false", f"codegen.cache_dir={cache}",
-            "codegen.flags=-O0", "output.figures=false"]
+    """--set arguments of the cheap config (the session's code cache, from the environment)."""
+    sets = ["horizon.N=40", "horizon.tau=0.075", "search.enabled=false", "output.figures=false"]
     return [a for s in sets for a in ("--set", s)]
 
 
@@ -92,10 +89,10 @@ def test_converged_solve_exits_0_with_the_output_contract(tmp_path, cheap, refer
     resolved = yaml.safe_load((out / "config.yaml").read_text())
     assert resolved["horizon"] == {"tau": 0.075, "N": 40} and resolved["search"]["enabled"] is False
     assert load_config(out / "config.yaml") == load_config(None, ["horizon.N=40", "horizon.tau=0.075",
-                                                                   "search.enabled=false", "codegen.flags=-O0",
+                                                                   "search.enabled=false",
                                                                    "output.figures=false", "solver.verbose=0",
-                                                                   f"codegen.cache_dir={resolved['codegen']['cache_dir']}",
                                                                    f"output.dir={out}"])
+    assert set(resolved["codegen"]) == {"enabled", "compile_full"}  # no compiler, flags or cache in a config
 
 
 def test_unconverged_solve_exits_1_and_still_writes_everything(tmp_path, cheap):

@@ -143,13 +143,13 @@ def test_missing_compiler_falls_back_and_still_evaluates(default_cfg, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
-def test_pipeline_reports_cached_build(default_cfg, tmp_path):
+def test_pipeline_reports_cached_build(default_cfg, tmp_path, monkeypatch):
     import copy
 
     from eyehand_casadi.pipeline import build, ddp_solver
 
     cfg = copy.deepcopy(default_cfg)
-    cfg["codegen"]["cache_dir"] = str(tmp_path)
+    monkeypatch.setenv("EYEHAND_CACHE_DIR", str(tmp_path))
     cfg["horizon"]["N"] = 10
     lines = []
     problem1, info1 = build(run_settings(cfg), lines.append)

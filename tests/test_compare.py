@@ -16,7 +16,6 @@ def coarse_cfg(default_cfg, cache_dir, tmp_path_factory):
     # The default problem on a coarser grid (tau = 0.04 s, N = 75: still 3 s), to keep CI short.
     cfg = copy.deepcopy(default_cfg)
     cfg["horizon"].update(tau=0.04, N=75)
-    cfg["codegen"]["cache_dir"] = str(cache_dir)
     cfg["solver"]["verbose"] = 0
     cfg["output"]["dir"] = str(tmp_path_factory.mktemp("compare"))
     return cfg

@@ -42,7 +42,6 @@ def eyehand(default_cfg, cache_dir):
     from eyehand_casadi.search import build_starts
 
     cfg = copy.deepcopy(default_cfg)  # N = 150, tau = 0.02, isotropic: the default problem
-    cfg["codegen"]["cache_dir"] = str(cache_dir)
     problem, _ = build(run_settings(cfg), lambda m: None)
     codegen = CodegenOptions(cache_dir=str(cache_dir))
     its = {}

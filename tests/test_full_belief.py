@@ -65,7 +65,7 @@ def _dense_point(rng, ocp):
 
 @pytest.fixture(scope="module")
 def cfg(cache_dir):
-    c = load_config(None, CORRELATED + [f"codegen.cache_dir={cache_dir}", "solver.verbose=0"])
+    c = load_config(None, CORRELATED + ["solver.verbose=0"])
     return c
 
 

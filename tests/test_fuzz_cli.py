@@ -4,18 +4,24 @@ Whatever it is given, eyehand-solve ends with exit 0, 1, 2 or 3, within a bound,
 prints exactly one line `error: <key>: <what was expected>` (exit 3: one line `internal error: ...`).
 Seeded (derandomize), sized for CI: most cases run the CLI entry in-process on a tiny problem
 (N = 10, no code generation, a few iterations); a few run it as a subprocess with a timeout, which
-is what "never hangs" needs.
+is what "never hangs" needs.  Issue 25 adds the security and scheduler cases: the retired keys
+(codegen.compiler, ..., search.scheduler) and the toolchain's environment variables with hostile
+values carrying a marker command (never run), and scheduler addresses on 127.0.0.1 only (a closed
+port, a silent listener, malformed ones), each one line within its bound.
 """
 from __future__ import annotations
 
 import contextlib
 import io
+import os
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
 import pytest
@@ -25,6 +31,7 @@ from hypothesis import strategies as st
 
 from eyehand_casadi import cli
 from eyehand_casadi.config import SCHEMA, load_config
+from eyehand_casadi.trust import RETIRED_KEYS
 
 ROOT = Path(__file__).resolve().parent.parent
 ERROR_LINE = re.compile(r"^error: \S.*?: \S.*$")
@@ -39,7 +46,7 @@ def _dotted_keys(schema, prefix=""):
             yield from _dotted_keys(spec, f"{prefix}{key}.")
 
 
-KEYS = sorted(_dotted_keys(SCHEMA))
+KEYS = sorted(_dotted_keys(SCHEMA)) + sorted(RETIRED_KEYS)  # the retired keys are fuzzed too (one-line errors)
 # Applied after the fuzzed texts: the problem stays tiny and every solver bounded, whatever they set.
 TINY = ["horizon.N=10", "horizon.tau=0.075", "belief=isotropic", "search.enabled=false", "search.workers=1",
         "codegen.enabled=false", "solver.max_iterations=5", "solver.verbose=0", "nlp.max_iter=5", "nlp.max_wall_s=5",
@@ -153,24 +160,36 @@ def _time_limit(seconds: int):
 
 
 def _run_in_process(config_text: str | None, sets: list[str]) -> tuple[int, str]:
+    return _run_cli(config_text, [*sets, *TINY])
+
+
+def _run_cli(config_text: str | None, all_sets: list[str], env: dict | None = None, argv_extra=(),
+             main=cli.solve_main) -> tuple[int, str]:
+    """`main` in this process on the config text (None: the defaults) with these --set texts,
+    `env` set for the call (restored after); (exit code, stderr)."""
+    env = env or {}
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
     work = Path(tempfile.mkdtemp(prefix="eyehand-fuzz-"))
     try:
         config = ROOT / "configs" / "default.yaml"
         if config_text is not None:
             config = work / "config.yaml"
             config.write_text(config_text, encoding="utf-8", errors="surrogateescape")
-        argv = ["--config", str(config), "--out", str(work / "run")]
-        for text in [*sets, *TINY]:
+        argv = ["--config", str(config), "--out", str(work / "run"), *argv_extra]
+        for text in all_sets:
             argv += ["--set", text]
         out, err = io.StringIO(), io.StringIO()
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), _time_limit(IN_PROCESS_TIMEOUT_S):
             try:
-                code = cli.solve_main(argv)
+                code = main(argv)
             except SystemExit as e:  # argparse
                 code = e.code
         return code, err.getvalue()
     finally:
         shutil.rmtree(work, ignore_errors=True)
+        for k, v in saved.items():
+            os.environ.pop(k) if v is None else os.environ.update({k: v})
 
 
 FUZZ = settings(derandomize=True, database=None, deadline=None, max_examples=120,
@@ -203,3 +222,87 @@ def test_subprocess_runs_never_hang(tmp_path, sets):
         argv += ["--set", text]
     res = subprocess.run(argv, capture_output=True, text=True, cwd=ROOT, timeout=120)
     _check(res.returncode, res.stderr)
+
+
+# ------------------------------------------------------------------------------------------------
+# Security and scheduler cases (issue 25): whatever a config, a --set or the environment says, no
+# command runs (a marker file never appears), and a scheduler is one line within its bound.
+RETIRED = sorted(RETIRED_KEYS)
+HOSTILE = ["sh -c 'touch {m}' sh", "cc;touch {m};cc", "-O2 -wrapper /bin/sh,-c,touch\\ {m}", "$(touch {m})",
+           "`touch {m}`", "cc && touch {m}", "-fplugin={m}", "-B{m}", "-specs={m}", "| touch {m}", "-O2\ntouch {m}"]
+hostile = st.one_of(st.sampled_from(HOSTILE), st.text(max_size=12).map(lambda t: t + ";touch {m}"),
+                    st.text(max_size=12).map(lambda t: "-O2 " + t + " $(touch {m})"))
+
+
+def _run_cli_with(env: dict, config_text: str | None, sets: list[str], argv_extra=(), codegen=False,
+                  main=cli.solve_main) -> tuple[int, str]:
+    """_run_cli with the test's own `sets` after TINY and code generation on or off."""
+    return _run_cli(config_text, [*TINY, *sets, f"codegen.enabled={'true' if codegen else 'false'}"], env,
+                    argv_extra, main)
+
+
+@settings(FUZZ, max_examples=40)
+@given(key=st.sampled_from(RETIRED), value=hostile, in_file=st.booleans())
+def test_fuzzed_retired_keys_run_nothing(key, value, in_file):
+    with tempfile.TemporaryDirectory() as tmp:
+        marker = Path(tmp) / "marker"
+        value = value.replace("{m}", str(marker))
+        section, name = key.split(".")
+        text = yaml.safe_dump({section: {name: value}}) if in_file else None
+        sets = [] if in_file else [f"{key}={_yaml_text(value)}"]
+        code, err = _run_cli_with({}, text, sets, codegen=True)
+        _check(code, err)
+        assert code == 2 and err.startswith(f"error: {key}: no longer a config key"), err
+        assert not marker.exists()
+
+
+@settings(FUZZ, max_examples=40)
+@given(name=st.sampled_from(["EYEHAND_CC", "EYEHAND_CFLAGS", "EYEHAND_NLP_CFLAGS"]), value=hostile)
+def test_fuzzed_toolchain_environment_runs_nothing(name, value):
+    with tempfile.TemporaryDirectory() as tmp:
+        marker = Path(tmp) / "marker"
+        value = value.replace("{m}", str(marker)).replace("\x00", "")
+        code, err = _run_cli_with({name: value}, None, ["nlp.codegen=true"], codegen=True)
+        _check(code, err)
+        assert code == 2 and err.startswith(f"error: {name}: expected"), err
+        assert not marker.exists()
+
+
+@pytest.fixture(scope="module")
+def loopback():
+    """Addresses on 127.0.0.1 only: a port that was just closed, and one that accepts and never answers."""
+    closed = socket.socket()
+    closed.bind(("127.0.0.1", 0))
+    closed_port = closed.getsockname()[1]
+    closed.close()
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen(64)
+    held = []
+    threading.Thread(target=lambda: [held.append(silent.accept()) for _ in iter(int, 1)], daemon=True).start()
+    yield {"closed": closed_port, "silent": silent.getsockname()[1]}
+    silent.close()
+
+
+no_colon = st.text(alphabet=st.characters(blacklist_characters=":/\x00", blacklist_categories=("Cs",)), max_size=12)
+address_kinds = st.one_of(
+    st.sampled_from(["tcp://127.0.0.1:{closed}", "tcp://127.0.0.1:{silent}", "tls://127.0.0.1:{silent}",
+                     "ws://127.0.0.1:{closed}", "tcp://[::1]:{closed}", "udp://127.0.0.1:{closed}"]),
+    no_colon, no_colon.map(lambda t: "tcp://" + t))
+
+
+@settings(FUZZ, max_examples=16)
+@given(template=address_kinds, section=st.sampled_from(["search", "simulate"]), from_env=st.booleans())
+def test_fuzzed_scheduler_addresses_are_one_line_within_the_bound(loopback, template, section, from_env):
+    import time
+
+    address = template.replace("{closed}", str(loopback["closed"])).replace("{silent}", str(loopback["silent"]))
+    env = {"EYEHAND_SCHEDULER": address} if from_env else {}
+    extra = [] if from_env else [f"--scheduler={address}"]
+    main = cli.solve_main if section == "search" else cli.simulate_main
+    t0 = time.monotonic()
+    code, err = _run_cli_with(env, None, [f"{section}.executor=dask", "search.enabled=true", "simulate.trials=2"],
+                              extra, main=main)
+    _check(code, err)
+    assert code == 2 and err.count("\n") == 1, err
+    assert time.monotonic() - t0 < 10, err

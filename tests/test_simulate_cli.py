@@ -31,7 +31,6 @@ def cheap_config(tmp_path_factory, cache_dir):
         "horizon": {"tau": 0.075, "N": N},
         "solver": {"verbose": 0},
         "simulate": {"trials": TRIALS, "policy": "replan", "replan_every": 8, "workers": 2},
-        "codegen": {"cache_dir": str(cache_dir)},
     }))
     return path
 
@@ -168,11 +167,12 @@ def test_trials_on_a_dask_cluster_equal_the_local_ones(simulated, feedback_run, 
     address, client = scheduler
     out = tmp_path / "dask"
     proc = _run("--config", str(cheap_config), "--from", str(simulated[0]), "--out", str(out), "--policy", policy,
-                "--trials", "12", "--no-figures", "--set", "simulate.executor=dask", "--set", f"simulate.scheduler={address}")
+                "--trials", "12", "--no-figures", "--set", "simulate.executor=dask", "--scheduler", address)
     assert proc.returncode == 0, proc.stderr
     assert "trials (belief): 12/12" in proc.stdout and "trials (certainty equivalent): 12/12" in proc.stdout
     report = json.loads((out / "simulation.json").read_text())
     assert report["settings"]["executor"] == "dask" and report["settings"]["policy"] == policy
+    assert report["settings"]["scheduler"] == address
     local = _arrays((simulated[0] if policy == "replan" else feedback_run) / "trials.npz")
     remote = _arrays(out / "trials.npz")
     for pre in ("belief", "ce"):
@@ -201,9 +201,9 @@ def _one_line_error(proc, *words):
     (["--set", "world.scene={target: [0.5, 1.9], gates: {left: [[0.42, 0.7], [0.46, 0.7]], "
               "right: [[0.63, 0.4], [0.67, 0.4]]}}"], ["world.scene.target"]),
     (["--set", "solver.name=ipopt"], ["simulate.policy", "gains"]),
-    (["--set", "simulate.executor=dask"], ["simulate.scheduler", "tcp://HOST:PORT"]),
-    (["--set", "simulate.executor=dask", "--set", "simulate.scheduler=tcp://127.0.0.1:9"],
-     ["simulate.scheduler", "cannot reach"]),
+    (["--set", "simulate.executor=dask"], ["simulate.executor dask", "--scheduler", "EYEHAND_SCHEDULER"]),
+    (["--set", "simulate.executor=dask", "--scheduler", "tcp://127.0.0.1:9"], ["scheduler", "cannot reach"]),
+    (["--set", "simulate.scheduler=tcp://127.0.0.1:9"], ["simulate.scheduler", "no longer a config key", "--scheduler"]),
 ])
 def test_bad_input_is_one_line_and_exit_2(cheap_config, tmp_path, args, words):
     out = tmp_path / "out"
@@ -229,8 +229,8 @@ def test_a_from_directory_must_hold_a_plan_of_the_same_config(simulated, cheap_c
 
 def test_the_config_sections_have_their_defaults_in_the_packaged_yaml():
     cfg = load_config(None)
-    assert set(cfg["simulate"]) == {"trials", "policy", "replan_every", "workers", "executor", "scheduler"}
-    assert cfg["simulate"]["executor"] == "local" and cfg["simulate"]["scheduler"] is None
+    assert set(cfg["simulate"]) == {"trials", "policy", "replan_every", "workers", "executor"}
+    assert cfg["simulate"]["executor"] == "local"
     assert set(cfg["world"]) == {"prior_scale", "scene"} and cfg["world"]["scene"] is None
     fixed = load_config(None, ["world.scene={target: [0.5, 0.9], gates: {left: [[0.42, 0.7], [0.46, 0.7]], "
                                "right: [[0.63, 0.4], [0.67, 0.4]]}}"])

@@ -107,7 +107,7 @@ def test_the_surrogate_search_is_no_worse_than_the_full_beliefs_own_stage_one(cf
     assert plan.extra["surrogate"]["plans"] == len(search.surrogate.starts)
 
 
-def test_the_surrogate_search_on_a_dask_cluster_equals_the_local_one(cfg, surrogate_plan):
+def test_the_surrogate_search_on_a_dask_cluster_equals_the_local_one(cfg, surrogate_plan, monkeypatch):
     """search.executor dask with the surrogate: the stand-in's starts and the full re-solves run as
     tasks of a 2-worker LocalCluster (pipeline.WorkerSolve, marginal for the stand-in) and give the
     local search's starts and costs."""
@@ -117,8 +117,8 @@ def test_the_surrogate_search_on_a_dask_cluster_equals_the_local_one(cfg, surrog
 
     problem, local = surrogate_plan
     with local_cluster(2) as cluster, Client(cluster, set_as_default=False) as client:
-        on = apply_overrides(copy.deepcopy(cfg), ["search.surrogate=true", "search.executor=dask",
-                                                  f"search.scheduler={cluster.scheduler_address}"])
+        monkeypatch.setenv("EYEHAND_SCHEDULER", cluster.scheduler_address)  # the user's environment names it
+        on = apply_overrides(copy.deepcopy(cfg), ["search.surrogate=true", "search.executor=dask"])
         remote = solve_plan(run_settings(on), problem, _quiet, _quiet)
         built = client.run(lambda dask_worker: list(getattr(dask_worker, "eyehand_built", {})))
     assert any("marginal" in k for keys in built.values() for k in keys)  # the stand-in's starts ran there

@@ -24,7 +24,7 @@ VOLATILE = ("time_s", "host", "pid")  # where and how long: the only fields that
 @pytest.fixture(scope="module")
 def cheap(cache_dir):
     """The cheap settings with the session's codegen cache (the workers compile nothing twice)."""
-    return CHEAP + [f"codegen.cache_dir={cache_dir}"]
+    return list(CHEAP)
 
 
 @pytest.fixture(scope="module")

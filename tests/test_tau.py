@@ -18,7 +18,6 @@ def plans(default_cfg, cache_dir):
     for tau in (0.04, 0.02, 0.01):
         cfg = copy.deepcopy(default_cfg)
         cfg["horizon"].update(tau=tau, N=int(round(3.0 / tau)))
-        cfg["codegen"]["cache_dir"] = str(cache_dir)
         cfg["solver"]["verbose"] = 0
         problem, _ = build(run_settings(cfg), lambda m: None)
         schedule = ((0.04, "right_gate"), (1.0, "left_gate"), (2.15, "target"))

@@ -30,7 +30,7 @@ def run_script(*args):
 @pytest.fixture(scope="module")
 def swept(tmp_path_factory, cache_dir):
     out = tmp_path_factory.mktemp("tau") / "sweep"
-    sets = [a for o in ONE_SCHEDULE + [f"codegen.cache_dir={cache_dir}"] for a in ("--set", o)]
+    sets = [a for o in ONE_SCHEDULE for a in ("--set", o)]
     proc = run_script("--taus", *map(str, TAUS), *sets,
                       "--out", str(out), "--json", str(out / "tau.json"), "--workers", "1")
     assert proc.returncode in (0, 1), proc.stderr

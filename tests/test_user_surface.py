@@ -51,14 +51,14 @@ def _in_root(monkeypatch):
 
 @pytest.fixture
 def cheap(tmp_path, cache_dir):
-    return [*CHEAP, "--set", f"codegen.cache_dir={cache_dir}"]
+    return list(CHEAP)
 
 
 @pytest.fixture(scope="module")
 def solved(tmp_path_factory, cache_dir):
     """One cheap run (DDP from the plain guess) to warm start from and to load."""
     out = tmp_path_factory.mktemp("solved") / "run"
-    code = cli.solve_main(["--config", "configs/default.yaml", *CHEAP, "--set", f"codegen.cache_dir={cache_dir}",
+    code = cli.solve_main(["--config", "configs/default.yaml", *CHEAP,
                            "--out", str(out)])
     assert code == 0
     return out
@@ -89,8 +89,7 @@ def test_ipopt_gets_the_wall_time_bound(default_cfg):
 def test_ddp_ends_at_its_wall_bound(cache_dir):
     from eyehand_casadi.guesses import plain_guess
 
-    cfg = load_config(None, ["horizon.N=40", "horizon.tau=0.075", "solver.max_wall_s=1e-9",
-                             f"codegen.cache_dir={cache_dir}"])
+    cfg = load_config(None, ["horizon.N=40", "horizon.tau=0.075", "solver.max_wall_s=1e-9"])
     problem, _ = pipeline.build(pipeline.run_settings(cfg), lambda m: None)
     solver = pipeline.ddp_solver(pipeline.run_settings(cfg), problem, echo=lambda m: None)
     assert solver.options.max_wall_s == 1e-9
@@ -103,7 +102,7 @@ def test_fatrop_that_hangs_ends_at_its_wall_bound(tmp_path, cache_dir):
     out = tmp_path / "run"
     t0 = time.monotonic()
     res = subprocess.run([sys.executable, "-m", "eyehand_casadi.cli", "--config", "configs/default.yaml", *CHEAP,
-                          "--solver", "fatrop", "--set", "nlp.max_wall_s=4", "--set", f"codegen.cache_dir={cache_dir}",
+                          "--solver", "fatrop", "--set", "nlp.max_wall_s=4",
                           "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=240)
     assert time.monotonic() - t0 < 200
     assert res.returncode in (0, 1), res.stderr[-2000:]
@@ -215,7 +214,7 @@ def test_values_outside_their_physical_range_are_config_errors(override, key):
 
 
 def test_non_finite_initial_rollout_names_the_changed_keys(default_cfg, monkeypatch, cache_dir):
-    cfg = load_config(None, ["horizon.N=40", "horizon.tau=0.075", f"codegen.cache_dir={cache_dir}"])
+    cfg = load_config(None, ["horizon.N=40", "horizon.tau=0.075"])
     problem, _ = pipeline.build(pipeline.run_settings(cfg), lambda m: None)
     monkeypatch.setattr(problem.ocp, "rollout", lambda U: (np.full((41, problem.ocp.nx), np.nan), np.nan))
     with pytest.raises(ConfigError) as e:
@@ -286,47 +285,51 @@ def _dead_pid() -> int:
     return proc.pid
 
 
-# 8. codegen failures fall back cleanly -----------------------------------------------------------
-@pytest.mark.parametrize("override", ["codegen.flags=-E", "codegen.compiler=/bin/true", "codegen.cache_dir=AFILE"])
-def test_codegen_failure_falls_back_and_caches_nothing_broken(capsys, tmp_path, override):
-    afile = tmp_path / "afile"
-    afile.write_text("x")
+# 8. codegen failures fall back cleanly; toolchain settings from the environment, checked --------
+def test_codegen_failure_falls_back_and_caches_nothing_broken(capsys, tmp_path, monkeypatch):
+    # a compiler that "succeeds" without building a library (the user's own EYEHAND_CC)
     cache = tmp_path / "cache"
-    sets = [override.replace("AFILE", str(afile))]
-    if "cache_dir" not in override:
-        sets.append(f"codegen.cache_dir={cache}")
-    args = [a for s in sets for a in ("--set", s)]
+    monkeypatch.setenv("EYEHAND_CC", "/bin/true")
+    monkeypatch.setenv("EYEHAND_CACHE_DIR", str(cache))
     for i in range(2):  # the second run must not meet a broken cache entry either
-        code, out, err = run_cli(capsys, *CHEAP, *args, "--out", str(tmp_path / f"run{i}"))
+        code, out, err = run_cli(capsys, *CHEAP, "--out", str(tmp_path / f"run{i}"))
         assert code == 0, err
         assert "code generation: off" in out and "Traceback" not in err
         assert "warning: " in err and "Traceback" not in err
-    for manifest in cache.glob("*.json") if cache.exists() else []:
-        assert manifest.name.startswith("ddp_driver-")  # only the driver, built with its own flags
+    assert not list(cache.glob("*.so"))
 
 
-def test_unbalanced_quotes_in_compiler_or_flags_are_config_errors():
-    for override in ("codegen.flags='-O2 \"-g'", "codegen.compiler='cc \"'", "codegen.flags_full=-O0 'x"):
-        with pytest.raises(ConfigError, match=r"^codegen\.(flags|compiler|flags_full): expected .*quotes balanced"):
-            load_config(None, [override])
+@pytest.mark.parametrize("name, value, expected", [
+    ("EYEHAND_CFLAGS", "-E", "EYEHAND_CFLAGS: expected flags among"),
+    ("EYEHAND_CFLAGS", "-O2 \"-g", "EYEHAND_CFLAGS: expected flags among"),
+    ("EYEHAND_CC", "cc \"", "EYEHAND_CC: expected one program"),
+    ("EYEHAND_NLP_CFLAGS", "-ffast-math", "EYEHAND_NLP_CFLAGS: expected flags among"),
+    ("EYEHAND_CACHE_DIR", "AFILE", "code cache"),
+])
+def test_a_refused_toolchain_setting_is_one_line_exit_2(capsys, tmp_path, monkeypatch, name, value, expected):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    monkeypatch.setenv(name, value.replace("AFILE", str(afile)))
+    code, out, err = run_cli(capsys, *CHEAP, "--out", str(tmp_path / "r"))
+    assert code == 2 and err.startswith(f"error: {expected}") and err.count("\n") == 1, err
+    assert not (tmp_path / "r").exists()
 
 
-def test_unbalanced_quotes_reaching_compile_functions_fall_back(default_cfg, tmp_path):
+def test_refused_settings_reaching_compile_functions_raise(default_cfg, tmp_path):
     from eyehand_casadi.codegen import compile_functions
     from eyehand_casadi.pipeline.settings import model_parameters, scene
     from eyehand_casadi.problem import build_problem
+    from eyehand_casadi.trust import TrustError
 
     prob = build_problem(model_parameters(default_cfg), scene(default_cfg), 5, "isotropic")
-    messages = []
-    for kwargs in ({"flags": '-O2 "'}, {"compiler": 'cc "'}):
-        got, info = compile_functions({"f": prob.ocp.functions["f"]}, "quotes", cache_dir=tmp_path,
-                                      log=messages.append, **kwargs)
-        assert not info.compiled and got["f"] is prob.ocp.functions["f"]
-    assert len(messages) == 2 and all(m.startswith("warning: ") for m in messages)
+    for kwargs in ({"flags": '-O2 "'}, {"compiler": 'cc "'}, {"flags": "-wrapper /bin/sh,-c,x"}, {"compiler": "cc;id"}):
+        with pytest.raises(TrustError):
+            compile_functions({"f": prob.ocp.functions["f"]}, "quotes", cache_dir=tmp_path, log=lambda m: None, **kwargs)
 
 
-def test_no_compiler_warning_printed_once(capsys, tmp_path):
-    code, out, err = run_cli(capsys, *CHEAP, "--set", "codegen.compiler=no-such-cc-xyz", "--out", str(tmp_path / "r"))
+def test_no_compiler_warning_printed_once(capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("EYEHAND_CC", "no-such-cc-xyz")
+    code, out, err = run_cli(capsys, *CHEAP, "--out", str(tmp_path / "r"))
     assert code == 0
     assert (out + err).count("no-such-cc-xyz") == 1
 
@@ -427,7 +430,7 @@ def test_api_solve_in_memory_and_load(tmp_path, cache_dir):
     import eyehand_casadi as eh
 
     over = {"horizon.N": 40, "horizon.tau": 0.075, "search.enabled": False, "solver.verbose": 0,
-            "codegen": {"cache_dir": str(cache_dir)}}
+            }
     mem = eh.solve("configs/default.yaml", overrides=over, write=False, echo=lambda m: None)
     assert mem.out_dir is None and mem.converged and mem.t.shape == (41,)
     assert mem.metrics["fixation_order"] == mem.summary["fixation_order"]
@@ -438,7 +441,7 @@ def test_api_solve_in_memory_and_load(tmp_path, cache_dir):
     assert loaded.config == run.config and loaded.state_names[:2] == ["hand1_x", "hand1_y"]
     with pytest.raises(ConfigError, match=r"^horizon.N: "):
         eh.solve(None, overrides={"horizon.N": 1}, write=False)
-    with pytest.raises(FileNotFoundError, match="not a run directory"):
+    with pytest.raises(ConfigError, match="not a run directory"):
         eh.load(tmp_path)
 
 

@@ -15,9 +15,10 @@ eyehand_casadi.pipeline.settings.
 from __future__ import annotations
 
 from ..errors import ConfigError
-from .load import OPTION_CLASSES, apply_overrides, changed_keys, differing_keys, load_config, option_defaults, parse_override
+from .load import (OPTION_CLASSES, apply_overrides, changed_keys, differing_keys, load_config, option_defaults, parse_override,
+                   read_yaml_file)
 from .schema import DEFAULT_CONFIG, MAX_CONFIG_BYTES, MAX_INT, MAX_MAGNITUDE, SCHEMA, Field
 
 __all__ = ["ConfigError", "DEFAULT_CONFIG", "Field", "MAX_CONFIG_BYTES", "MAX_INT", "MAX_MAGNITUDE", "OPTION_CLASSES",
            "SCHEMA", "apply_overrides", "changed_keys", "differing_keys", "load_config", "option_defaults",
-           "parse_override"]
+           "parse_override", "read_yaml_file"]

@@ -20,6 +20,7 @@ from ..errors import ConfigError, clip, show
 from ..runs import read_init_controls
 from ..solvers.common import DDPOptions
 from ..solvers.nlp import NLPOptions
+from ..trust import RETIRED_KEYS, retired_message
 from .fields import check_field, type_name
 from .schema import DEFAULT_CONFIG, MAX_CONFIG_BYTES, SCHEMA
 
@@ -32,6 +33,8 @@ def _validate(tree, schema, prefix="", null_is_empty=False) -> dict:
     out = {}
     for key, value in tree.items():
         dotted = f"{prefix}{show(key) if not isinstance(key, str) else key}"
+        if dotted in RETIRED_KEYS:
+            raise ConfigError(retired_message(dotted))
         if not isinstance(key, str) or key not in schema:
             hint = difflib.get_close_matches(key, list(schema), 1) if isinstance(key, str) else []
             dym = f"; did you mean {prefix}{hint[0]}?" if hint else ""
@@ -131,6 +134,8 @@ def _apply_override(tree: dict, key: str, value):
     node, schema = tree, SCHEMA
     for i, part in enumerate(parts):
         dotted = ".".join(parts[: i + 1])
+        if dotted in RETIRED_KEYS:
+            raise ConfigError(retired_message(dotted))
         if not isinstance(schema, dict) or part not in schema:
             options = list(schema) if isinstance(schema, dict) else []
             hint = difflib.get_close_matches(part, options, 1)
@@ -152,9 +157,10 @@ def _apply_override(tree: dict, key: str, value):
             node = node[part]
 
 
-def _read_yaml(path: Path) -> dict:
-    """The YAML mapping of a config file: a regular file of at most MAX_CONFIG_BYTES of UTF-8 text."""
-    where = f"config file {show(str(path))[1:-1]}"
+def read_yaml_file(path: Path, what: str = "config file"):
+    """The YAML of a config file (or a sweep spec, `what`): a regular file of at most
+    MAX_CONFIG_BYTES of UTF-8 text; every failure a one-line ConfigError naming the file."""
+    where = f"{what} {show(str(path))[1:-1]}"
     try:
         st = os.stat(path)
         if not stat.S_ISREG(st.st_mode):
@@ -179,6 +185,11 @@ def _read_yaml(path: Path) -> dict:
         tree = _parse_yaml(text)
     except ConfigError as e:
         raise ConfigError(f"{where}: {e}")
+    return tree
+
+
+def _read_yaml(path: Path) -> dict:
+    tree = read_yaml_file(path)
     return {} if tree is None else tree
 
 
@@ -208,9 +219,11 @@ def _flatten_values(values: dict) -> list[tuple[str, Any]]:
     return out
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] | dict = ()) -> dict:
+def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] | dict = (),
+                run_directory: bool = False) -> dict:
     """The resolved, validated configuration: the options classes' defaults, default.yaml, then
-    the file, then the overrides.
+    the file, then the overrides.  run_directory: the file is a run directory's config.yaml (maybe
+    of an older version), whose retired keys (trust.RETIRED_KEYS) are dropped: they choose nothing.
 
     overrides: `--set` texts ("horizon.N=40"), or a mapping of dotted keys to values
     ({"horizon.N": 40, "model": {"sigma_h": 0.01}}); a mapping given for a section is merged into it.
@@ -218,7 +231,11 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
     base = _validate(_merge(option_defaults(), _read_yaml(DEFAULT_CONFIG)), SCHEMA)
     cfg = base
     if path is not None:
-        cfg = _merge(base, _validate(_read_yaml(Path(path)), SCHEMA, null_is_empty=True))
+        tree = _read_yaml(Path(path))
+        if run_directory and isinstance(tree, dict):
+            tree = {k: ({n: v for n, v in sec.items() if f"{k}.{n}" not in RETIRED_KEYS} if isinstance(sec, dict) else sec)
+                    for k, sec in tree.items()}
+        cfg = _merge(base, _validate(tree, SCHEMA, null_is_empty=True))
     return apply_overrides(cfg, overrides)
 
 
@@ -230,10 +247,6 @@ def apply_overrides(cfg: dict, overrides: list[str] | tuple[str, ...] | dict = (
         _apply_override(raw, key, value)
     cfg = _validate(raw, SCHEMA)
     _check_scene(cfg)
-    for section, what in (("search", "starts"), ("simulate", "trials")):
-        if cfg[section]["executor"] == "dask" and not cfg[section]["scheduler"]:
-            raise ConfigError(f"{section}.scheduler: expected the dask scheduler's address (tcp://HOST:PORT) "
-                              f"for {section}.executor dask (where the {what} run)")
     if cfg["search"]["init"] is not None:
         read_init_controls(cfg["search"]["init"], cfg["horizon"]["N"])
     return cfg

@@ -3,7 +3,6 @@ them.  It imports only the lowest floor (the choice lists, the model's names): t
 what a config may say, not the solvers or the simulation that use it."""
 from __future__ import annotations
 
-import shlex
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -57,17 +56,6 @@ TOLERANCE = Field("float", lambda x: 0 <= x < 1, "a tolerance in [0, 1)")
 POS_TOLERANCE = Field("float", lambda x: 0 < x < 1, "a tolerance in (0, 1)")
 POINT = Field("point", lambda p: all(0.0 <= c <= 1.0 for c in p), "a point [x, y] inside the unit-square scene")
 
-
-def _shell_words(s: str) -> bool:
-    try:
-        shlex.split(s)
-        return True
-    except ValueError:
-        return False
-
-
-def _command(s: str) -> bool:
-    return _shell_words(s) and bool(shlex.split(s))
 
 SCHEMA: dict[str, Any] = {
     "seed": Field("int", lambda n: 0 <= n < 2**32, "an integer from 0 to 2**32 - 1"),
@@ -168,7 +156,6 @@ SCHEMA: dict[str, Any] = {
         "surrogate_plans": Field("int", lambda n: 1 <= n <= 16, "an integer from 1 to 16"),
         "workers": Field("int", lambda n: 0 <= n <= 1024, "an integer from 0 to 1024 (0: all cores)"),
         "executor": Field("str", choices=EXECUTORS),
-        "scheduler": Field("null_str"),
     },
     "simulate": {
         "trials": Field("int", lambda n: 1 <= n <= 1_000_000, "an integer from 1 to 1000000 (trials per planner)"),
@@ -176,7 +163,6 @@ SCHEMA: dict[str, Any] = {
         "replan_every": Field("int", lambda n: 1 <= n <= 100_000, "an integer from 1 to 100000 (steps between re-solves)"),
         "workers": Field("int", lambda n: 0 <= n <= 1024, "an integer from 0 to 1024 (0: all cores)"),
         "executor": Field("str", choices=EXECUTORS),
-        "scheduler": Field("null_str"),
     },
     "world": {
         "prior_scale": between(1e-6, 1e6, "a factor on the prior's variances"),
@@ -184,11 +170,7 @@ SCHEMA: dict[str, Any] = {
     },
     "codegen": {
         "enabled": Field("bool"),
-        "compiler": Field("str", _command, "a compiler command (quotes balanced, as a shell splits it)"),
-        "flags": Field("str", _shell_words, "compiler flags (quotes balanced, as a shell splits them)"),
         "compile_full": Field("bool"),
-        "flags_full": Field("str", _shell_words, "compiler flags (quotes balanced, as a shell splits them)"),
-        "cache_dir": Field("null_str"),
     },
     "output": {
         "dir": Field("null_str"),

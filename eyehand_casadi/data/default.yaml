@@ -132,8 +132,8 @@ search:                      # the outer search for the task's optimum (README, 
                              # plans in the full belief, warm-started (README, correlated uncertainty)
   surrogate_plans: 3         # how many of the surrogate's best plans (one per order and routes) are re-solved in full
   workers: 0                 # processes; 0: all cores
-  executor: local            # where the starts run: local (forked processes, `workers`) or dask (the cluster at `scheduler`)
-  scheduler: null            # the dask scheduler's address, tcp://HOST:PORT (README, sweeps), for executor dask
+  executor: local            # where the starts run: local (forked processes, `workers`) or dask (the cluster named by
+                             # --scheduler or $EYEHAND_SCHEDULER, never by a config: docs/security.md)
 
 simulate:                    # eyehand-simulate: the plan executed in sampled true worlds (README, Closed loop)
   trials: 1000               # trials per planner (belief space and certainty equivalent, in the same worlds and noise)
@@ -143,8 +143,8 @@ simulate:                    # eyehand-simulate: the plan executed in sampled tr
                              # belief plans went around a gate in 43 of 100 trials and the benefit over certainty equivalence
                              # vanished; every 15 or 30 it holds (README, Closed loop)
   workers: 0                 # threads (open_loop, feedback) or processes (replan) for the trials; 0: all cores
-  executor: local            # where the trials run: local (this machine, `workers`) or dask (the cluster at `scheduler`)
-  scheduler: null            # the dask scheduler's address, tcp://HOST:PORT (README, sweeps), for executor dask
+  executor: local            # where the trials run: local (this machine, `workers`) or dask (the cluster named by
+                             # --scheduler or $EYEHAND_SCHEDULER, never by a config: docs/security.md)
 
 world:                       # the true worlds of the trials; the defaults draw them from the planner's own prior
   prior_scale: 1.0           # the true initial state is drawn with the prior's covariance times this (< 1: a world narrower than
@@ -153,7 +153,8 @@ world:                       # the true worlds of the trials; the defaults draw 
                              # right: [[x, y], [x, y]]}} (the scene section's form); the hands are still drawn from the prior
 
 # codegen: generated C for the derivatives and the DDP iteration, with its defaults and meaning in CodegenOptions
-# (eyehand_casadi/codegen.py), same names: enabled, compiler, flags, compile_full, flags_full, cache_dir
+# (eyehand_casadi/codegen.py), same names: enabled, compile_full.  The compiler, its flags and the cache are not
+# config keys (a config is data): $EYEHAND_CC, $EYEHAND_CFLAGS, $EYEHAND_NLP_CFLAGS, $EYEHAND_CACHE_DIR (docs/security.md)
 
 output:
   dir: null                  # null: runs/<config name>-<timestamp>

@@ -173,12 +173,13 @@ class WorkerSolve(BuiltPerWorker):
 
 def dask_executor(section: str, execution):
     """The DaskExecutor of a section's (search or simulate) Execution when its executor is dask,
-    else None; an unreachable scheduler is a ConfigError naming `section`.scheduler (within 5 s)."""
+    else None.  The address comes from --scheduler or $EYEHAND_SCHEDULER, never from the config
+    (docs/security.md); none, or one that does not answer within 5 s, is a one-line ConfigError."""
     if execution.executor != "dask":
         return None
-    from ..executors import DaskExecutor, SchedulerError
+    from ..executors import SchedulerError, open_dask_executor
 
     try:
-        return DaskExecutor(address=execution.scheduler)
+        return open_dask_executor(execution.scheduler, f"{section}.executor dask")
     except SchedulerError as e:
-        raise ConfigError(f"{section}.scheduler: {e}")
+        raise ConfigError(str(e))

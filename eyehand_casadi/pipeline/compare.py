@@ -4,6 +4,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from .. import runs
+from ..choices import NLP_SOLVERS
+from ..errors import ConfigError
 from ..solvers.compare import compare_solutions, format_comparison
 from .build import build, nlp_solver
 from .context import log, open_run
@@ -11,6 +13,18 @@ from .plan import solve_plan
 from .settings import as_compare_config, check_compare_config
 
 COLD_FIELDS = ("nlp", "cost_rel_diff", "max_abs_du", "max_abs_dx", "agree", "note")
+
+
+def check_compare_solvers(solvers, key: str = "solvers") -> tuple[str, ...]:
+    """The NLP solvers of a compare (eyehand-compare's --solvers, a sweep job's options.solvers, the
+    API's solvers=): a non-empty list of distinct names of NLP_SOLVERS; ConfigError naming `key`."""
+    if isinstance(solvers, str) or not isinstance(solvers, (list, tuple)) or not solvers:
+        raise ConfigError(f"{key}: expected a non-empty list of {', '.join(NLP_SOLVERS)}, got {solvers!r:.60}")
+    bad = [s for s in solvers if s not in NLP_SOLVERS]
+    if bad or len(set(solvers)) != len(solvers):
+        what = f"unknown solver {bad[0]!r:.40}" if bad else "a solver named twice"
+        raise ConfigError(f"{key}: expected a list of distinct solvers of {', '.join(NLP_SOLVERS)}, got {what}")
+    return tuple(solvers)
 
 
 def _against(s, problem, ddp, plan, solver: str, cold: bool, echo) -> dict:

@@ -23,6 +23,7 @@ from ..runs import read_init_controls
 from ..search import SearchOptions
 from ..solvers.common import DDPOptions
 from ..solvers.nlp import NLPOptions
+from ..trust import TrustError, scheduler_address, toolchain, trusted_cache
 
 
 def model_parameters(cfg: dict) -> ModelParameters:
@@ -57,9 +58,19 @@ def nlp_options(cfg: dict) -> NLPOptions:
     return NLPOptions(**{k: v for k, v in cfg["nlp"].items() if k in names})
 
 
-def codegen_options(cfg: dict) -> CodegenOptions:
-    """The config's `codegen` section as the CodegenOptions every compiled part uses."""
-    return CodegenOptions(**cfg["codegen"])
+def codegen_options(cfg: dict, environ=None) -> CodegenOptions:
+    """The config's `codegen` section (enabled, compile_full: what a config may choose) with the
+    compiler, flags and cache of the user's environment (trust.toolchain, docs/security.md): the
+    CodegenOptions every compiled part uses.  A setting outside the allow-list or, when code
+    generation is on, a cache others can write is a one-line ConfigError."""
+    cg = cfg["codegen"]
+    try:
+        opts = CodegenOptions(enabled=cg["enabled"], compile_full=cg["compile_full"], **toolchain(environ))
+        if opts.enabled:
+            trusted_cache(opts.cache_path())
+    except TrustError as e:
+        raise ConfigError(str(e))
+    return opts
 
 
 def search_options(cfg: dict) -> SearchOptions:
@@ -76,7 +87,8 @@ def search_options(cfg: dict) -> SearchOptions:
 @dataclass(frozen=True)
 class Execution:
     """Where a section's work runs: `local` (forked processes or threads, `workers`; 0: all
-    cores) or `dask` (the cluster at `scheduler`)."""
+    cores) or `dask` (the cluster at `scheduler`: --scheduler or $EYEHAND_SCHEDULER, never the
+    config, docs/security.md)."""
 
     executor: str
     workers: int
@@ -179,7 +191,8 @@ class RunSettings:
 
 
 def _execution(section: dict) -> Execution:
-    return Execution(section["executor"], section["workers"], section["scheduler"])
+    dask = section["executor"] == "dask"
+    return Execution(section["executor"], section["workers"], scheduler_address() if dask else None)
 
 
 def world_setting(cfg: dict) -> dict:
@@ -215,7 +228,7 @@ def simulate_record(s: RunSettings, from_dir: Path | None) -> dict:
     """simulation.json's `settings`: what the trials ran with."""
     sim = s.simulate
     return {"trials": sim.trials, "policy": sim.policy, "replan_every": sim.replan_every,
-            "seed": s.seed, "world": s.config["world"], "workers": resolve_workers(sim.execution.workers),
+            "seed": s.seed, "world": s.config["world"], "workers": resolve_workers(sim.execution.workers, log=lambda m: None),
             "executor": sim.execution.executor, "scheduler": sim.execution.scheduler,
             "N": s.N, "tau": s.tau, "belief": s.belief,
             "obstacle_size": s.obstacle_size, "from": None if from_dir is None else str(from_dir)}

@@ -33,7 +33,7 @@ def check_from_dir(from_dir: str, cfg: dict) -> Path:
         raise ConfigError(f"--from: {from_dir} has no {name} (expected a run directory of eyehand-solve "
                           "or eyehand-simulate)")
     try:
-        theirs = config_mod.load_config(d / runs.CONFIG)
+        theirs = config_mod.load_config(d / runs.CONFIG, run_directory=True)
     except ConfigError as e:
         raise ConfigError(f"--from: {from_dir}/{runs.CONFIG} is not a valid config ({e})")
     diff = problem_differences(cfg, theirs)

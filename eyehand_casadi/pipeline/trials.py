@@ -9,7 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..executors import DaskExecutor, LocalExecutor, resolve_workers
+from ..executors import DaskExecutor, LocalExecutor
 from ..model import layout
 from ..problem import EyeHandProblem
 from ..simulation.engine import TrialEngine, join_parts, simulate_trials, trial_slices
@@ -79,11 +79,11 @@ class WorkerTrials(BuiltPerWorker):
 
 
 def trials_executor(s: RunSettings):
-    """The executor of the trials (simulate.executor): the DaskExecutor of simulate.scheduler
+    """The executor of the trials (simulate.executor): the DaskExecutor of --scheduler / $EYEHAND_SCHEDULER
     (opened before the plans are solved, so that an unreachable one is an error at once), or a
     LocalExecutor of simulate.workers."""
     ex = s.simulate.execution
-    return dask_executor("simulate", ex) or LocalExecutor(resolve_workers(ex.workers))
+    return dask_executor("simulate", ex) or LocalExecutor(ex.workers, what="simulate.workers")
 
 
 def _batch(s: RunSettings, planned: PlannedPolicy, worlds, which: str, executor, progress):

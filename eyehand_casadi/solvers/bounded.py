@@ -17,6 +17,8 @@ import time
 import traceback
 from typing import Any, Callable
 
+from ..executors import die_with_parent
+
 
 class BoundExceeded(RuntimeError):
     """The call did not return within its wall-time bound (the child was killed)."""
@@ -33,11 +35,13 @@ def call_with_wall_bound(fn: Callable[[], Any], timeout_s: float) -> Any:
     read_fd, write_fd = os.pipe()
     sys.stdout.flush()
     sys.stderr.flush()
+    parent = os.getpid()
     pid = os.fork()
     if pid == 0:  # child
         os.close(read_fd)
         code = 0
         try:
+            die_with_parent(parent)  # a solve looping in C must not outlive a killed run
             try:
                 payload = pickle.dumps(("ok", fn()))
             except BaseException:

@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-import json
 import os
-import shlex
 import subprocess
 import sys
 import tempfile
@@ -16,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..codegen import compiler_identity, default_cache_dir, sha256_file
-from ..io import write_bytes_atomic
+from ..codegen import compiler_identity, default_cache_dir, publish_manifest, sha256_file, verified_entry
+from ..trust import check_flags, trusted_cache, without_others_write
 
 
 # ------------------------------------------------------------------------------------------------
@@ -159,38 +157,39 @@ int ehc_rollout(kernel_t step, kernel_t term, int N, int nx, int nu,
 
 def driver_library(compiler: str = "cc", flags: str = "-O2", cache_dir=None, log=None) -> tuple[str | None, float, bool]:
     """Path of the compiled driver (built once, cached like the generated code: private build
-    directory, atomic rename, a manifest with the library's SHA-256), the build time, and whether
-    it came from the cache.  None when there is no working compiler."""
+    directory, atomic rename, a manifest with the library's SHA-256, checked with
+    codegen.verified_entry before it is loaded), the build time, and whether it came from the
+    cache.  None when there is no working compiler; TrustError for a compiler that is not one
+    program, flags outside trust.FLAG_RULES or a cache that others can write."""
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    words = check_flags(flags, "driver flags")
+    cache = trusted_cache(Path(cache_dir) if cache_dir else default_cache_dir())
     comp_id = compiler_identity(compiler)
     if comp_id is None:
         return None, 0.0, False
-    cache = Path(cache_dir) if cache_dir else default_cache_dir()
     key = hashlib.sha256(f"{DRIVER_SOURCE}|{comp_id}|{flags}".encode()).hexdigest()
     lib = cache / f"ddp_driver-{key[:20]}.so"
     manifest = lib.with_suffix(".json")
-    try:
-        if lib.is_file() and manifest.is_file() and json.loads(manifest.read_text()).get("sha256") == sha256_file(lib):
-            return str(lib), 0.0, True
-    except (OSError, ValueError):
-        pass
+    if verified_entry(lib, manifest):
+        return str(lib), 0.0, True
+    if lib.exists():
+        log(f"warning: cached library {lib} does not match its manifest (or is writable by others); rebuilding")
     t0 = time.perf_counter()
     try:
-        cache.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix=f"ddp_driver-build-{os.getpid()}-", dir=cache) as tmp:
             src = Path(tmp) / "ddp_driver.c"
             out = Path(tmp) / "ddp_driver.so"
             src.write_text(DRIVER_SOURCE)
-            cmd = shlex.split(compiler) + shlex.split(flags) + ["-shared", "-fPIC", "-o", str(out), str(src)]
+            cmd = [compiler] + words + ["-shared", "-fPIC", "-o", str(out), str(src)]
             res = subprocess.run(cmd, capture_output=True, text=True)
             if res.returncode != 0:
                 err = (res.stderr or res.stdout).strip().splitlines()
                 log(f"warning: compiling the DDP driver failed ({err[0] if err else 'no message'})")
                 return None, time.perf_counter() - t0, False
             ctypes.CDLL(str(out))  # a compiler that "succeeds" without a loadable library is not cached
+            without_others_write(out)
             os.replace(out, lib)
-            write_bytes_atomic(manifest, json.dumps({"key": key, "compiler": comp_id, "flags": flags,
-                                                     "sha256": sha256_file(lib)}).encode())
+            publish_manifest(manifest, {"key": key, "compiler": comp_id, "flags": flags, "sha256": sha256_file(lib)})
     except (OSError, ValueError) as e:
         log(f"warning: building the DDP driver failed ({str(e).splitlines()[0] if str(e) else type(e).__name__})")
         return None, time.perf_counter() - t0, False

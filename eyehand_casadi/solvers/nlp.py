@@ -40,7 +40,6 @@ codegen for long solves of a big one.
 """
 from __future__ import annotations
 
-import shlex
 import time
 from types import MappingProxyType
 from dataclasses import dataclass, field
@@ -51,6 +50,7 @@ import numpy as np
 
 from ..choices import NLP_SOLVERS
 from ..codegen import CodegenOptions
+from ..trust import check_compiler, check_flags
 from .bounded import BoundExceeded, call_with_wall_bound
 from .result import SolverResult
 from .transcription import (costates_from_lam_g, kkt_function, kkt_residuals, lam_g_from_costates,  # noqa: F401
@@ -137,9 +137,11 @@ def _nlpsol_options(problem, solver: str, opts: NLPOptions, warm_start: bool, al
         raise ValueError("expand=True needs f, l, lf to be SX functions")
     copts: dict[str, Any] = {"expand": expand, "print_time": bool(opts.verbose), "error_on_fail": False}
     if codegen is not None and codegen.enabled:
+        # CasADi's shell plugin joins these into a command line for system(): one program word and
+        # flags of the allow-list only (trust.py), whatever the caller built CodegenOptions from
         copts.update({"jit": True, "compiler": "shell",
-                      "jit_options": {"compiler": codegen.compiler, "flags": shlex.split(codegen.nlp_flags),
-                                      "verbose": False}})
+                      "jit_options": {"compiler": check_compiler(codegen.compiler, "compiler"),
+                                      "flags": check_flags(codegen.nlp_flags, "nlp flags"), "verbose": False}})
         if codegen.nlp_max_num_dir is not None:
             copts["oracle_options"] = {"max_num_dir": int(codegen.nlp_max_num_dir)}
     if solver == "ipopt":

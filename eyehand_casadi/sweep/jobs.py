@@ -1,6 +1,7 @@
 """The library's jobs of a sweep's cell: functions (config, options, write_dir) -> the row's result
-fields, registered as registry.CORE; the options' names are checked when the spec is
-read (sweep/spec.py).
+fields, registered as registry.CORE; the options (names and values: OPTION_CHECKS) are checked
+when the spec is read (sweep/spec.py), so that a mistake is one line before anything runs, not an
+error in every cell.
 
 Each job writes its run's files into `write_dir` (the usual summary.json, solution.npz,
 config.yaml, ...) through the same pipeline step as its command, and returns the fields of the
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import ConfigError
 
 
 def _silent(msg: str):
@@ -54,8 +56,9 @@ def compare_job(cfg: dict, options: dict, write_dir: Path) -> dict:
     from ..pipeline import check_compare_config, run_compare
 
     check_compare_config(cfg)
+    check_compare_options(options)
     report = run_compare(cfg, None, solvers=tuple(options.get("solvers", ("ipopt",))),
-                         cold=bool(options.get("cold", True)), echo=_silent, write_dir=write_dir)
+                         cold=options.get("cold", True), echo=_silent, write_dir=write_dir)
     return {"status": "agree" if report.get("agree") else "disagree", "ok": bool(report.get("agree")), "agree": bool(report.get("agree")),
             "cost": (report.get("ddp") or {}).get("cost"), "cost_rel_diff": report.get("cost_rel_diff"),
             "max_abs_du": report.get("max_abs_du"), "max_abs_dx": report.get("max_abs_dx")}
@@ -81,3 +84,17 @@ def simulate_job(cfg: dict, options: dict, write_dir: Path) -> dict:
 # when the spec is read, before anything runs); the studies register theirs (e.g. `dense`) beside them.
 JOBS = {"solve": solve_job, "compare": compare_job, "simulate": simulate_job}
 JOB_OPTIONS = {"solve": (), "compare": ("solvers", "cold"), "simulate": ()}
+
+
+def check_compare_options(options: dict):
+    """The compare job's options: solvers a list of NLP solvers, cold true or false."""
+    from ..pipeline.compare import check_compare_solvers
+
+    if "solvers" in options:
+        check_compare_solvers(options["solvers"], "options.solvers")
+    if "cold" in options and not isinstance(options["cold"], bool):
+        raise ConfigError(f"options.cold: expected true or false, got {options['cold']!r:.40}")
+
+
+# job -> its options' values check (the names are checked against JOB_OPTIONS)
+OPTION_CHECKS = {"compare": check_compare_options}

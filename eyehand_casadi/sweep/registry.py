@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Callable
 
-from .jobs import JOB_OPTIONS, JOBS
+from .jobs import JOB_OPTIONS, JOBS, OPTION_CHECKS
 
 GROUP = "eyehand_casadi.studies"
 
@@ -25,13 +25,14 @@ class Study:
     name: str
     jobs: dict[str, Callable] = field(default_factory=dict)
     job_options: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    option_checks: dict[str, Callable] = field(default_factory=dict)  # job -> (options) -> None or ConfigError
     reports: dict[str, Callable] = field(default_factory=dict)
     tables: tuple[str, ...] = ()  # reports whose markdown replaces the docs' table (report --docs)
 
 
 def _merge(studies: list[Study]) -> Study:
     """One Study of all: a job or report name registered twice is an error (naming both)."""
-    jobs, options, reports, tables, owner = {}, {}, {}, (), {}
+    jobs, options, checks, reports, tables, owner = {}, {}, {}, {}, (), {}
     for st in studies:
         for kind, names in (("job", st.jobs), ("report", st.reports)):
             for n in names:
@@ -40,9 +41,10 @@ def _merge(studies: list[Study]) -> Study:
                 owner[kind, n] = st.name
         jobs.update(st.jobs)
         options.update({n: tuple(st.job_options.get(n, ())) for n in st.jobs})
+        checks.update({n: st.option_checks[n] for n in st.jobs if n in st.option_checks})
         reports.update(st.reports)
         tables += tuple(st.tables)
-    return Study("registry", jobs, options, reports, tables)
+    return Study("registry", jobs, options, checks, reports, tables)
 
 
 def installed_studies() -> list[Study]:
@@ -50,7 +52,7 @@ def installed_studies() -> list[Study]:
     return [ep.load() for ep in sorted(entry_points(group=GROUP), key=lambda ep: ep.name)]
 
 
-CORE = Study("eyehand_casadi", jobs=JOBS, job_options=JOB_OPTIONS)
+CORE = Study("eyehand_casadi", jobs=JOBS, job_options=JOB_OPTIONS, option_checks=OPTION_CHECKS)
 
 
 def registry() -> Study:

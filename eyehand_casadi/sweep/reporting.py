@@ -37,7 +37,7 @@ def sweep_runs(out: Path) -> list[tuple[str, dict, dict, dict]]:
     out_runs = []
     for _, row in table.iterrows():
         d = out / row["run"]
-        cfg = load_config(d / runs.CONFIG)
+        cfg = load_config(d / runs.CONFIG, run_directory=True)
         summary = runs.read_summary(d).data
         arrays = runs.read_run_solution(d)
         summary.update(analyse(arrays))

@@ -27,7 +27,7 @@ from typing import Callable
 
 from ..config import ConfigError
 from ..executors import resolve_workers
-from ..io import OutputError, RunDirectory, error_summary, write_json_atomic, write_yaml_atomic
+from ..io import OutputError, RunDirectory, check_not_below_a_file, error_summary, write_json_atomic, write_yaml_atomic
 from .registry import registry
 from .spec import Cell
 from .table import write_table
@@ -142,6 +142,7 @@ def check_out(out: Path, resume: bool):
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out: expected a directory, {out} is a file")
+    check_not_below_a_file(out)
     if not resume and out.is_dir() and any(out.iterdir()):
         raise OutputError(f"--out: {out} exists and is not empty (an earlier sweep: --resume continues it, "
                           "or choose a new --out)")
@@ -215,9 +216,11 @@ def run_sweep(cells: list[Cell], out: str | Path, client=None, executor=None, re
 
 
 @contextlib.contextmanager
-def sweep_client(scheduler: str | None = None, workers: int | None = None):
-    """A distributed.Client of the scheduler at `scheduler` (ConfigError naming --scheduler when
-    it does not answer within a few seconds), else of an embedded LocalCluster of `workers`."""
+def sweep_client(scheduler: str | None = None, workers: int | None = None, what: str = "--scheduler",
+                 cells: int | None = None):
+    """A distributed.Client of the scheduler at `scheduler` (ConfigError naming `what`, where the
+    address came from, when it does not connect and answer within 5 s), else of an embedded
+    LocalCluster of `workers` (at most the cores, and at most `cells`: a worker per cell to run)."""
     from distributed import Client
 
     from ..executors import SchedulerError, connect
@@ -226,25 +229,29 @@ def sweep_client(scheduler: str | None = None, workers: int | None = None):
         try:
             client = connect(scheduler)
         except SchedulerError as e:
-            raise ConfigError(f"--scheduler: {e}")
+            raise ConfigError(f"{what}: {e}")
         try:
             yield client
         finally:
             client.close()
         return
-    with local_cluster(workers) as cluster, Client(cluster, set_as_default=False) as client:
+    with local_cluster(workers, cells) as cluster, Client(cluster, set_as_default=False) as client:
         yield client
 
 
-def local_cluster(workers: int | None = None):
-    """An embedded distributed.LocalCluster: `workers` processes (default: one per core) of one
-    thread each (a cell is a single-threaded solve), quiet logs, no dashboard."""
+def local_cluster(workers: int | None = None, cells: int | None = None):
+    """An embedded distributed.LocalCluster: `workers` processes (default: one per core; at most
+    the cores, and at most `cells`, each cut said in one line) of one thread each (a cell is a
+    single-threaded solve), quiet logs, no dashboard."""
     import logging
 
     import dask
     from distributed import LocalCluster
 
-    n = resolve_workers(workers or 0)
+    n = resolve_workers(workers or 0, what="--workers")
+    if cells is not None and 0 < cells < n:
+        print(f"note: {cells} cells to compute, so {cells} workers", file=sys.stderr, flush=True)
+        n = cells
     with dask.config.set(LOCAL_CLUSTER_CONFIG):
         # preload: each worker imports what a cell runs (CasADi, numpy, the pipeline) when it starts,
         # not in its first cell

@@ -32,8 +32,6 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from .. import config as config_mod
 from ..config import ConfigError
 from .registry import registry
@@ -163,6 +161,8 @@ def parse_spec(raw, path: Path | None = None, jobs=None) -> SweepSpec:
     if unknown:
         raise ConfigError(f"options.{unknown[0]}: unknown option of the job {job}; expected "
                           + (", ".join(allowed) if allowed else "none"))
+    if job in known.option_checks:  # the values too, before anything runs
+        known.option_checks[job](options)
     base = raw.get("base")
     base_path = str(here / str(base)) if base else None
     if "configs" in raw:
@@ -184,17 +184,10 @@ def parse_spec(raw, path: Path | None = None, jobs=None) -> SweepSpec:
 
 
 def read_spec(path: str | Path, jobs=None) -> SweepSpec:
+    """The spec of a YAML file, read as a config file is (config.read_yaml_file: a regular file of
+    at most 1 MB; a 5000-digit integer or nesting deeper than Python's stack is a ConfigError)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError(f"spec {path}: cannot read it ({getattr(e, 'strerror', None) or e})")
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        raise ConfigError(f"spec {path}: not valid YAML" + (f" at line {mark.line + 1}" if mark else ""))
-    return parse_spec(raw, path, jobs)
+    return parse_spec(config_mod.read_yaml_file(path, "spec"), path, jobs)
 
 
 def _combinations(spec: SweepSpec) -> list[dict]:

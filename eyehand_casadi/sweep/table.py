@@ -42,4 +42,10 @@ def read_table(out: str | Path):
     """The table of a sweep directory (pandas DataFrame)."""
     import pandas as pd
 
-    return pd.read_parquet(Path(out) / TABLE_PARQUET)
+    from ..config import ConfigError
+
+    try:
+        return pd.read_parquet(Path(out) / TABLE_PARQUET)
+    except Exception as e:  # missing, or damaged: pyarrow raises its own types
+        raise ConfigError(f"dir: {Path(out) / TABLE_PARQUET} cannot be read as the sweep's table "
+                          f"({type(e).__name__}: {str(e).strip()[:120]})")
