@@ -6,8 +6,9 @@ cached in a user cache directory under a key that hashes the serialized function
 the compiler's identity and the CasADi version, so a second run compiles nothing.
 
 What runs and what loads (docs/security.md): the compiler is one program and the flags are
-among trust.FLAG_RULES (both from the user's environment through pipeline.settings.codegen_options, never
-from a config), and the cache must be a directory only its user can write (trust.trusted_cache).
+among trust.FLAG_RULES (both from the user's environment through
+pipeline.settings.codegen_options, never from a config), and the cache must be a directory only
+its user can write (trust.trusted_cache).
 
 Safety of the cache: a library is built in a private temporary directory and moved into place
 with os.replace (atomic on one file system), and its SHA-256 is recorded in a manifest written
