@@ -57,6 +57,7 @@ nav:
       - Fitting to behaviour: fit.md
       - Sweeps: sweeps.md
       - Code generation: codegen.md
+      - Security: security.md
   - The model:
       - How we read the paper: model.md
       - As implemented: implementation.md

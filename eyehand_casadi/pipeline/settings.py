@@ -28,6 +28,7 @@ from ..search import SearchOptions
 from ..search.refine import RefineOptions
 from ..solvers.common import DDPOptions
 from ..solvers.nlp import NLPOptions
+from ..trust import TrustError, scheduler_address, toolchain, trusted_cache
 
 
 def model_parameters(cfg: dict) -> ModelParameters:
@@ -98,7 +99,7 @@ def fit_settings(cfg: dict, specs: list[str]) -> FitSettings:
     f = cfg["fit"]
     return FitSettings(keys, tuple(b for _, _, b in parsed), tuple(min(max(v, b[0]), b[1]) for _, v, b in parsed),
                        f["grid"], f["trials"], tuple(f["statistics"]), f["max_evaluations"], f["step"],
-                       f["executor"], f["workers"], f["scheduler"])
+                       f["executor"], f["workers"], scheduler_address() if f["executor"] == "dask" else None)
 
 
 def config_seed(cfg: dict) -> int:
@@ -119,9 +120,19 @@ def nlp_options(cfg: dict) -> NLPOptions:
     return NLPOptions(**{k: v for k, v in cfg["nlp"].items() if k in names})
 
 
-def codegen_options(cfg: dict) -> CodegenOptions:
-    """The config's `codegen` section as the CodegenOptions every compiled part uses."""
-    return CodegenOptions(**cfg["codegen"])
+def codegen_options(cfg: dict, environ=None) -> CodegenOptions:
+    """The config's `codegen` section (enabled, compile_full: what a config may choose) with the
+    compiler, flags and cache of the user's environment (trust.toolchain, docs/security.md): the
+    CodegenOptions every compiled part uses.  A setting outside the allow-list or, when code
+    generation is on, a cache others can write is a one-line ConfigError."""
+    cg = cfg["codegen"]
+    try:
+        opts = CodegenOptions(enabled=cg["enabled"], compile_full=cg["compile_full"], **toolchain(environ))
+        if opts.enabled:
+            trusted_cache(opts.cache_path())
+    except TrustError as e:
+        raise ConfigError(str(e))
+    return opts
 
 
 def search_options(cfg: dict) -> SearchOptions:
@@ -138,7 +149,8 @@ def search_options(cfg: dict) -> SearchOptions:
 @dataclass(frozen=True)
 class Execution:
     """Where a section's work runs: `local` (forked processes or threads, `workers`; 0: all
-    cores) or `dask` (the cluster at `scheduler`)."""
+    cores) or `dask` (the cluster at `scheduler`: --scheduler or $EYEHAND_SCHEDULER, never the
+    config, docs/security.md)."""
 
     executor: str
     workers: int
@@ -257,7 +269,8 @@ class RunSettings:
 
 
 def _execution(section: dict) -> Execution:
-    return Execution(section["executor"], section["workers"], section["scheduler"])
+    dask = section["executor"] == "dask"
+    return Execution(section["executor"], section["workers"], scheduler_address() if dask else None)
 
 
 def world_setting(cfg: dict) -> dict:
@@ -294,7 +307,7 @@ def simulate_record(s: RunSettings, from_dir: Path | None) -> dict:
     """simulation.json's `settings`: what the trials ran with."""
     sim = s.simulate
     return {"trials": sim.trials, "policy": sim.policy, "replan_every": sim.replan_every,
-            "seed": s.seed, "world": s.config["world"], "workers": resolve_workers(sim.execution.workers),
+            "seed": s.seed, "world": s.config["world"], "workers": resolve_workers(sim.execution.workers, log=lambda m: None),
             "executor": sim.execution.executor, "scheduler": sim.execution.scheduler,
             "N": s.N, "tau": s.tau, "belief": s.belief,
             "obstacle_size": s.obstacle_size, "from": None if from_dir is None else str(from_dir)}
