@@ -166,6 +166,17 @@ def test_wilson_interval_against_newcombe(count, n, lo, hi):
     assert got == pytest.approx((lo, hi), abs=5e-5)
 
 
+def test_wilson_interval_contains_the_proportion_exactly_at_zero_and_n():
+    """At count 0 the score interval's lower end is exactly 0 (and 1 at count n): centre and
+    half-width are equal in exact arithmetic, and a rounding residue (2e-17) above 0 made the
+    error bar p - lo negative, which matplotlib rejects (eyehand-simulate exit 3, issue 21)."""
+    for n in range(1, 2001):
+        for count in (0, n, n // 3):
+            lo, hi = oc.wilson_interval(count, n)
+            assert 0.0 <= lo <= count / n <= hi <= 1.0, (count, n, lo, hi)
+        assert oc.wilson_interval(0, n)[0] == 0.0 and oc.wilson_interval(n, n)[1] == 1.0
+
+
 def test_mcnemar_exact_and_the_paired_difference_against_known_tables():
     # a table small enough by hand: b = 2, c = 8, p = 2 (C(10,0) + C(10,1) + C(10,2)) / 2^10
     assert oc.mcnemar_exact(2, 8)["p_two_sided"] == pytest.approx(112 / 1024, rel=1e-15)

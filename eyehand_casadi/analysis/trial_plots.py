@@ -142,7 +142,7 @@ def plot_outcomes(planners: dict, paired: dict | None = None, path="outcomes", f
         rows = [_entry(planners[name], key) for key, _ in OUTCOME_ROWS]
         p = np.array([r["p"] for r in rows])
         ci = np.array([r["ci95"] for r in rows])
-        err = np.vstack([p - ci[:, 0], ci[:, 1] - p])
+        err = np.clip(np.vstack([p - ci[:, 0], ci[:, 1] - p]), 0.0, None)  # bars never negative
         drawn = ax.bar(x + (j - 0.5 * (len(names) - 1)) * width, p, width, yerr=err, capsize=3,
                        color=colours[j % len(colours)], label=name.replace("_", " "))
         bars += len(drawn)

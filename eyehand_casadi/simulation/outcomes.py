@@ -262,7 +262,9 @@ def wilson_interval(count: int, n: int, confidence: float = CONFIDENCE) -> tuple
     shrink = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / shrink
     half = z / shrink * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    # At count 0 (n) the end is 0 (1) exactly: a rounded ~1e-17 residue must not exclude p itself.
+    lo, hi = max(0.0, centre - half), min(1.0, centre + half)
+    return (0.0 if count <= 0 else min(p, lo), 1.0 if count >= n else max(p, hi))
 
 
 def proportion(events: np.ndarray, confidence: float = CONFIDENCE) -> dict:
