@@ -17,7 +17,7 @@ from .model import layout
 from .model.belief import BeliefRepresentation, FullBelief, kalman_update_derivatives, make_representation
 from .model.costs import running_cost, terminal_cost
 from .model.dynamics import mean_step, process_noise_covariance, process_noise_variances
-from .model.observation import observation_variances
+from .model.observation import belief_observation_variances
 from .model.parameters import ModelParameters, Scene
 from .ocp import OptimalControlProblem
 
@@ -70,12 +70,13 @@ def belief_step(s, P, a, rep: BeliefRepresentation, p: ModelParameters, marginal
     The mean follows the deterministic dynamics because the maximum-likelihood observation makes
     the innovation vanish; the covariance update does not depend on the observation (EKF).  F_s is
     the Jacobian of the mean dynamics on the 14 uncertain coordinates (the identity here, formed
-    symbolically to keep the update general); W is evaluated at the current mean.  `marginal`:
+    symbolically to keep the update general); W is evaluated at the current mean, or averaged over
+    the current belief (model.observation_noise, observation.belief_observation_variances).  `marginal`:
     shared offsets' drift enters as each coordinate's own (`build_problem`).
     """
     s_next = mean_step(s, a, p)
     F = uncertain_jacobian(p)(s, a)
-    W = observation_variances(s, p)
+    W = belief_observation_variances(s, rep.variances(P), p)
     P_next = rep.covariance_update(P, F, _process_noise(p, marginal), W)
     return s_next, P_next
 
@@ -105,7 +106,7 @@ def full_belief_dynamics(p: ModelParameters, rep: FullBelief, f: ca.Function) ->
         raise ValueError("the full belief's closed-form derivatives need a constant F_s")
     Q = _process_noise(p)
     H = ca.mtimes([F, rep.covariance(P), F.T]) + (ca.diag(Q) if Q.shape[1] == 1 else Q)
-    y = ca.vertcat(rep._pack(H), observation_variances(s, p))
+    y = ca.vertcat(rep._pack(H), belief_observation_variances(s, rep.variances(P), p))
     parts = ca.Function("belief_parts", [x, u, lam_s, mu],
                         [y, ca.jacobian(s_next, z), ca.jacobian(y, z),
                          ca.hessian(ca.dot(lam_s, s_next), z)[0] + ca.hessian(ca.dot(mu, y), z)[0]])

@@ -17,9 +17,22 @@ def _phi(x):
     return 0.5 * (1 + math.erf(x / math.sqrt(2)))
 
 
+def _inside_probability(t, vt, beta1, v1, beta2, v2, nodes=4001):
+    """P(beta1 <= T <= beta2) for independent T ~ N(t, vt), beta_j ~ N(beta_j, v_j): the hand's
+    coordinate along the gate between its two obstacles' (each with its size variance), by
+    conditioning on T (given T the two obstacles are independent) and a fine trapezoid rule over
+    +-10 sd of T: an integral independent of the cost's bivariate-normal formula."""
+    x = t + math.sqrt(vt) * np.linspace(-10, 10, nodes)
+    dens = np.exp(-0.5 * ((x - t) ** 2) / vt) / math.sqrt(2 * math.pi * vt)
+    phi = np.vectorize(_phi)
+    f = dens * phi((x - beta1) / math.sqrt(v1)) * phi((beta2 - x) / math.sqrt(v2))
+    return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(x)))
+
+
 def _gate_cost_reference(mean, var, a, p):
-    """The gate cost in plain python, from the formula of `gate_cost`'s docstring, with isotropic
-    variances per element (var: 7 element variances) and horizontal or tilted gates."""
+    """The gate cost in plain python, from the definition in `gate_cost`'s docstring (the outside
+    probability by `_inside_probability`), with isotropic variances per element (var: 7 element
+    variances) and horizontal or tilted gates."""
     m = max(1, p.obstacle_substeps)
     total = 0.0
     for hand, (ia, ib), (ea, eb), ai in ((layout.HAND1, (9, 11), (3, 4), 0), (layout.HAND2, (13, 15), (5, 6), 2)):
@@ -37,7 +50,8 @@ def _gate_cost_reference(mean, var, a, p):
             p0, p1 = h0 + j / m * step, h0 + (j + 1) / m * step
             mass = _phi(n @ (p1 - c) / math.sqrt(vn)) - _phi(n @ (p0 - c) / math.sqrt(vn))
             mid = 0.5 * (p0 + p1)
-            out = _phi(-(e @ (mid - b1)) / math.sqrt(v1)) + _phi(-(e @ (b2 - mid)) / math.sqrt(v2))
+            vh = var[0 if hand == layout.HAND1 else 1]
+            out = 1 - _inside_probability(e @ mid, vh, e @ b1, v1 - vh, e @ b2, v2 - vh)
             total += mass * out
     return p.gate_weight * total
 
@@ -62,7 +76,7 @@ def test_gate_cost_equals_an_independent_reference(gate_fn):
         var = rng.uniform(1e-6, 1e-3, 7)
         a = rng.normal(scale=0.05, size=6)
         got = float(fn(mean, var, a))
-        assert got == pytest.approx(_gate_cost_reference(mean, var, a, params), rel=1e-10, abs=1e-14)
+        assert got == pytest.approx(_gate_cost_reference(mean, var, a, params), rel=1e-8, abs=1e-13)
 
 
 def _crossing_cost(fn, hand_x, var, n_steps=20):
@@ -90,11 +104,14 @@ def test_gate_cost_is_the_probability_of_missing_the_gate(gate_fn):
     assert _crossing_cost(fn, 0.30, certain) == pytest.approx(w, rel=1e-6)
     assert _crossing_cost(fn, 0.55, certain) == pytest.approx(w, rel=1e-6)
     # unseen obstacles (the prior's variance 1e-3): aiming at the midpoint misses with probability
-    # 2 Phi(-0.02 / s), s^2 = hand + obstacle + size variances
+    # 1 - P(b1 <= h <= b2), each outcome once (the sum of the two tails, 2 Phi(-0.02 / s), counts
+    # an inverted gate twice: 0.53 against 0.46)
     var = np.full(7, 1e-3)
     var[0] = 1e-5
-    s = math.sqrt(1e-5 + 1e-3 + params.obstacle_variance)
-    assert _crossing_cost(fn, 0.44, var) == pytest.approx(w * 2 * _phi(-0.02 / s), rel=1e-3)
+    v = 1e-3 + params.obstacle_variance
+    outside = 1 - _inside_probability(0.44, 1e-5, 0.42, v, 0.46, v)
+    assert _crossing_cost(fn, 0.44, var) == pytest.approx(w * outside, rel=1e-3)
+    assert 0.45 < outside < 0.47 and 2 * _phi(-0.02 / math.sqrt(1e-5 + v)) > 0.52
     # the crossing masses telescope: the step count does not matter
     assert _crossing_cost(fn, 0.30, certain, 7) == pytest.approx(_crossing_cost(fn, 0.30, certain, 40), rel=1e-9)
 

@@ -178,9 +178,25 @@ def _pair(Sigma, ea, eb):
             - Sigma[ia:ia + 2, ib:ib + 2] - Sigma[ib:ib + 2, ia:ia + 2])
 
 
+def _both_nonnegative(mx, vx, my, vy, cxy, nodes=400):
+    """P(X >= 0, Y >= 0) for jointly normal X, Y (means mx, my, variances vx, vy, covariance cxy):
+    given X = x, Y is normal with mean my + cxy (x - mx) / vx and variance vy - cxy^2 / vx, so the
+    probability is a 1-D integral over x >= 0 of a smooth integrand, here by a 400-node
+    Gauss-Legendre rule over [0, mx + 12 sd] (independent of the cost's bivariate-normal formula)."""
+    sx = math.sqrt(vx)
+    lo, hi = max(0.0, mx - 12 * sx), max(0.0, mx + 12 * sx)
+    t, w = np.polynomial.legendre.leggauss(nodes)
+    x, w = lo + 0.5 * (hi - lo) * (t + 1), 0.5 * (hi - lo) * w
+    dens = np.exp(-0.5 * (x - mx) ** 2 / vx) / math.sqrt(2 * math.pi * vx)
+    cond_sd = math.sqrt(vy - cxy * cxy / vx)
+    f = dens * np.array([_phi((my + cxy * (xi - mx) / vx) / cond_sd) for xi in x])
+    return float(f @ w)
+
+
 def ref_gate_cost(s, Sigma, a, p):
     """w_gate sum over the substeps of each hand's step of P(crossing its gate's line there) x
-    P(outside the two obstacles), both from the belief (costs.gate_cost's docstring)."""
+    P(outside the segment between the two obstacles) = 1 - P(X >= 0, Y >= 0), X = e.(h - b1),
+    Y = e.(b2 - h), jointly normal under the belief (costs.gate_cost's docstring)."""
     m = p.obstacle_substeps
     total = 0.0
     for hi, (hs, ah, (ja, jb)) in enumerate(((HAND1, a[0:2], (0, 1)), (HAND2, a[2:4], (2, 3)))):
@@ -198,7 +214,10 @@ def ref_gate_cost(s, Sigma, a, p):
             start, end = s[hs] + (j / m) * ah, s[hs] + ((j + 1) / m) * ah
             mass = _phi(n @ (end - c) / sn) - _phi(n @ (start - c) / sn)
             mid = 0.5 * (start + end)
-            total += mass * (_phi(-(e @ (mid - b1)) / s1) + _phi(-(e @ (b2 - mid)) / s2))
+            ih, i1, i2 = 2 * hi, 2 * (3 + ja), 2 * (3 + jb)
+            block = lambda i, k: Sigma[i:i + 2, k:k + 2]  # noqa: E731
+            cxy = e @ (block(ih, i2) + block(i1, ih) - block(i1, i2) - block(ih, ih)) @ e
+            total += mass * (1 - _both_nonnegative(e @ (mid - b1), s1 ** 2, e @ (b2 - mid), s2 ** 2, cxy))
     return p.gate_weight * total
 
 
@@ -230,7 +249,7 @@ def test_gate_cost(params, state, belief):
     a = np.array([0.003, 0.008, 0.001, 0.006, 0.02, 0.01])
     got = _eval(lambda x, Pp, u: costs.gate_cost(x, Pp, u, rep, params), s, P, a)[0]
     want = ref_gate_cost(s, Sigma, a, params)
-    assert math.isclose(got, want, rel_tol=1e-10)
+    assert math.isclose(got, want, rel_tol=1e-9)
     assert 0.05 * params.gate_weight < want < 1.5 * params.gate_weight  # neither negligible nor saturated
 
 

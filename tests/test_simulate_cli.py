@@ -31,6 +31,7 @@ def cheap_config(tmp_path_factory, cache_dir):
         "horizon": {"tau": 0.075, "N": N},
         "solver": {"verbose": 0},
         "simulate": {"trials": TRIALS, "policy": "replan", "replan_every": 8, "workers": 2},
+        "world": {"model": "independent", "drift": True},  # the worlds of the planner's prior, as the claims below say
         "codegen": {"cache_dir": str(cache_dir)},
     }))
     return path
@@ -231,7 +232,7 @@ def test_the_config_sections_have_their_defaults_in_the_packaged_yaml():
     cfg = load_config(None)
     assert set(cfg["simulate"]) == {"trials", "policy", "replan_every", "workers", "executor", "scheduler"}
     assert cfg["simulate"]["executor"] == "local" and cfg["simulate"]["scheduler"] is None
-    assert set(cfg["world"]) == {"prior_scale", "scene"} and cfg["world"]["scene"] is None
+    assert set(cfg["world"]) == {"model", "prior_scale", "scene", "drift"} and cfg["world"]["scene"] is None
     fixed = load_config(None, ["world.scene={target: [0.5, 0.9], gates: {left: [[0.42, 0.7], [0.46, 0.7]], "
                                "right: [[0.63, 0.4], [0.67, 0.4]]}}"])
     assert fixed["world"]["scene"]["gates"]["right"] == [[0.63, 0.4], [0.67, 0.4]]

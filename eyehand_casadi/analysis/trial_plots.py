@@ -22,6 +22,7 @@ from .plots import HAND_COLOURS, LABEL_COLOURS, new_figure, save_figure
 MIN_CLUSTER = 3  # fixations needed for a cluster's ellipse (a covariance of fewer is degenerate) ...
 MIN_CLUSTER_FRACTION = 0.05  # ... and at least this fraction of the trials (a stray stop mid-saccade is no cluster)
 CLUSTER_SDS = 2.0  # the paper's fixation ellipses span two SD
+MIN_ELLIPSE = 0.015  # smallest drawn ellipse axis: the initial fixation is the same point in every trial
 BAND_SDS = 1.0  # the paper's hand bands span one SD
 
 
@@ -77,10 +78,18 @@ def _draw_panel(ax, panel: dict, half_width: float) -> dict:
         if pts.shape[0] < least:
             continue
         centre, width, height, angle = cluster_ellipse(pts)
-        ax.add_patch(Ellipse(centre, max(width, 1e-3), max(height, 1e-3), angle=angle, facecolor=colour,
+        ax.add_patch(Ellipse(centre, max(width, MIN_ELLIPSE), max(height, MIN_ELLIPSE), angle=angle, facecolor=colour,
                              alpha=0.45, edgecolor=colour, lw=1.5, zorder=5,
                              label=f"fixations at {label.replace('_', ' ')} ({pts.shape[0]}), 2 SD"))
         ellipses += 1
+    plan = panel.get("plan")
+    if plan is not None:  # the nominal plan overlaid, as the paper's figure 1(b) overlays the model
+        plan = np.asarray(plan, dtype=float)
+        for ih in (layout.HAND1, layout.HAND2):
+            ax.plot(plan[:, ih], plan[:, ih + 1], color="0.3", lw=1, zorder=6,
+                    label="nominal plan, hands" if ih == layout.HAND1 else None)
+        ax.plot(plan[:, layout.GAZE], plan[:, layout.GAZE + 1], color="black", lw=1, ls="--", zorder=6,
+                label="nominal plan, gaze")
     ax.set_xlim(0.0, 1.0)
     ax.set_ylim(0.0, 1.0)
     ax.set_aspect("equal")
@@ -96,7 +105,8 @@ draw_figure2_panel = _draw_panel  # one figure-2 panel on given axes (recordings
 def plot_figure2(panels: list[dict], half_width: float, path="figure2", formats=None) -> tuple[list[str], dict]:
     """Figure 2 of the paper for the model's trials, one panel per planner.
 
-    panels: [{title, states (T, N+1, 17) true states, fixation_xy (M, 2), fixation_label (M,)}];
+    panels: [{title, states (T, N+1, 17) true states, fixation_xy (M, 2), fixation_label (M,), and
+    optionally plan (N+1, >= 17) the nominal plan's means, drawn thin (hands) and dashed (gaze)}];
     half_width: the obstacle squares' half-width.  Each panel: the obstacles at their mean true
     position, each hand's trial-mean path with its one-SD band (the SD across trials along the
     path's normal), and per fixation label (left gate, right gate, target, start) with at least

@@ -8,9 +8,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from ..choices import BACKENDS, DETECTIONS, EXECUTORS, POLICIES, REGULARIZATIONS, SOLVERS, VELOCITY_METHODS
+from ..choices import (BACKENDS, DETECTIONS, EXECUTORS, POLICIES, REGULARIZATIONS, SOLVERS, VELOCITY_METHODS,
+                       WORLD_MODELS)
 from ..model.belief import BELIEFS
-from ..model.parameters import LATENCY_MODELS, LATENCY_NORMS, PROPRIOCEPTIVE_CAPS
+from ..model.parameters import LATENCY_MODELS, LATENCY_NORMS, OBSERVATION_NOISES, PROPRIOCEPTIVE_CAPS
 
 # The defaults ship inside the package (configs/default.yaml is a link to this file), so an installed
 # copy finds them wherever it runs.
@@ -96,6 +97,7 @@ SCHEMA: dict[str, Any] = {
         "l_k": TIME,
         "sigma_p": POSVAR,
         "proprioceptive_cap": Field("str", choices=PROPRIOCEPTIVE_CAPS),
+        "observation_noise": Field("str", choices=OBSERVATION_NOISES),
     },
     "cost": {
         "action_weight": POS_WEIGHT,
@@ -179,8 +181,10 @@ SCHEMA: dict[str, Any] = {
         "scheduler": Field("null_str"),
     },
     "world": {
+        "model": Field("str", choices=WORLD_MODELS),
         "prior_scale": between(1e-6, 1e6, "a factor on the prior's variances"),
         "scene": Field("fixed_scene"),
+        "drift": Field("bool"),
     },
     "recordings": {
         "detection": Field("str", choices=DETECTIONS),

@@ -47,6 +47,11 @@ model:
   sigma_p: 1.0e-5            # proprioceptive noise density; not given. Tuned (was 5e-4) with sigma_h: hands known to std ~0.002 without
                              # looking, so passing a gate needs the obstacles seen, not the hand (paper sec. 4.2: small sigma_p -> no pursuit)
   proprioceptive_cap: fusion # fusion: 1/(1/sigma_p + 1/vision), the smooth Bayes-optimal cap | none: vision only
+  observation_noise: mean    # W of the belief update (planner and trials' EKF): mean: W at the belief's mean (the paper's EKF) |
+                             # expected: E_b[W], eq. 6-8 averaged over the belief by quadrature. expected is the consistent
+                             # filter (N 40, rigid worlds: NEES 13.3 against 27.4, success 0.26 against 0.17) but its DDP
+                             # iteration costs 15x at N 150 (the 2x target unmet) and the 12 scenes are not re-measured with it, so
+                             # the default stays the paper's (docs/results/closed-loop.md)
 
 cost:
   action_weight: 1.0         # scale of a^T M a (eq. 9); the cost is the integral of velocity^T M velocity
@@ -137,8 +142,10 @@ search:                      # the outer search for the task's optimum (README, 
 
 simulate:                    # eyehand-simulate: the plan executed in sampled true worlds (README, Closed loop)
   trials: 1000               # trials per planner (belief space and certainty equivalent, in the same worlds and noise)
-  policy: feedback           # open_loop: the planned controls replayed | feedback: DDP's local policy u = U + K (b - B) on the
-                             # EKF's belief | replan: re-solve from the belief every replan_every steps (receding horizon)
+  policy: mean_feedback      # open_loop: the planned controls replayed | feedback: DDP's local policy u = U + K (b - B) on the
+                             # EKF's belief | mean_feedback: the same on the mean only (covariance gains not applied; N 40, rigid
+                             # worlds: success 0.170 against feedback 0.115, open loop 0.015) | replan: re-solve from the belief
+                             # every replan_every steps (receding horizon)
   replan_every: 15           # replan: steps between two re-solves (>= 1); 15 = 0.3 s at tau 0.02. Every 5 (0.1 s) the re-solved
                              # belief plans went around a gate in 43 of 100 trials and the benefit over certainty equivalence
                              # vanished; every 15 or 30 it holds (README, Closed loop)
@@ -146,7 +153,13 @@ simulate:                    # eyehand-simulate: the plan executed in sampled tr
   executor: local            # where the trials run: local (this machine, `workers`) or dask (the cluster at `scheduler`)
   scheduler: null            # the dask scheduler's address, tcp://HOST:PORT (README, sweeps), for executor dask
 
-world:                       # the true worlds of the trials; the defaults draw them from the planner's own prior
+world:                       # the true worlds of the trials (simulation/worlds.py, docs/results/closed-loop.md)
+  model: rigid               # rigid: the experiment's gates with a perceptual error, each gate shifted as a whole by one prior
+                             # draw, the target by its own (every world passable) | independent: every coordinate drawn from the
+                             # prior (21% of the worlds have a pair of overlapping squares) | nominal: the prior mean | scene: world.scene
+  drift: false               # false: the true target and obstacles stand still, as on the experiment's screen (sigma_c is the
+                             # agent's fading memory; the filter keeps it) | true: they move by sigma_c (eq. 5 as physics).
+                             # Measured (N 40, rigid, 200 paired trials): success 0.170 still, 0.175 drifting (docs/results/closed-loop.md)
   prior_scale: 1.0           # the true initial state is drawn with the prior's covariance times this (< 1: a world narrower than
                              # the planner believes, > 1: wider)
   scene: null                # a fixed true scene instead of a sampled one, {target: [x, y], gates: {left: [[x, y], [x, y]],

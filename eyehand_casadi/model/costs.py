@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 
 import casadi as ca
+import numpy as np
 
 from . import layout
 from .belief import BeliefRepresentation
@@ -82,6 +83,36 @@ def normal_cdf(x):
     return 0.5 * (1 + ca.erf(x / math.sqrt(2.0)))
 
 
+_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(10)
+_GL_T, _GL_W = 0.5 * (_GL_NODES + 1), 0.5 * _GL_WEIGHTS  # Gauss-Legendre on [0, 1]
+
+
+def bivariate_normal_orthant(h, k, rho):
+    """P(X >= -h, Y >= -k) = Phi_2(h, k; rho) for standard normals X, Y of correlation rho.
+
+    Drezner and Wesolowsky (1990): Phi_2 = Phi(h) Phi(k) + (1 / 2 pi) int_0^asin(rho)
+    exp(-(h^2 + k^2 - 2 h k sin t) / (2 cos^2 t)) dt, the integrand smooth for |rho| < 1, by a
+    10-node Gauss-Legendre rule (error < 1e-9 for |rho| <= 0.9, checked against an independent
+    integral in tests/test_gate_cost.py)."""
+    top = ca.asin(rho)
+    integral = 0
+    for t, w in zip(_GL_T, _GL_W):
+        sin_t = ca.sin(top * t)
+        integral = integral + w * ca.exp(-(h * h + k * k - 2 * h * k * sin_t) / (2 * (1 - sin_t * sin_t)))
+    return normal_cdf(h) * normal_cdf(k) + top * integral / (2 * math.pi)
+
+
+def _gate_cross_covariance(P, hand: int, first: int, second: int, rep: BeliefRepresentation,
+                           certainty_equivalent: bool):
+    """The 2 x 2 blocks (Sigma_hh, Sigma_h2 + Sigma_1h - Sigma_12) whose projections give
+    Cov(e.(h - b1), e.(b2 - h)) = e^T (Sigma_h2 + Sigma_1h - Sigma_12 - Sigma_hh) e."""
+    if certainty_equivalent:
+        return ca.DM.zeros(2, 2), ca.DM.zeros(2, 2)
+    S = rep.covariance(P)
+    block = lambda i, j: S[2 * i:2 * i + 2, 2 * j:2 * j + 2]  # noqa: E731
+    return block(hand, hand), block(hand, second) + block(first, hand) - block(first, second)
+
+
 def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_equivalent: bool = False):
     """w_gate * E[hand crosses its gate's line in this step outside the gate] (a model extension).
 
@@ -91,7 +122,7 @@ def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_
     `obstacle_substeps` pieces from h0 to h1:
 
         crossing mass  c = Phi(n.(h1 - c) / s_n) - Phi(n.(h0 - c) / s_n),  c = (b1 + b2) / 2,
-        outside        P_out = Phi(-e.(h - b1) / s_1) + Phi(-e.(b2 - h) / s_2),  h = (h0 + h1) / 2,
+        outside        P_out = 1 - P(X >= 0, Y >= 0),  X = e.(h - b1),  Y = e.(b2 - h),  h = (h0 + h1) / 2,
         cost           w_gate * sum over pieces of c * P_out,
 
     with s_j^2 = e^T Cov(s_h - s_bj) e + obstacle_variance (the hand-obstacle uncertainty along the
@@ -100,10 +131,13 @@ def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_
     s_n^2 = (n^T Cov(s_h - s_b1) n + n^T Cov(s_h - s_b2) n) / 2 + obstacle_variance.  The crossing masses of a path telescope: they sum to P(the hand ends beyond the
     line) - P(it starts beyond), i.e. 1 for a hand that moves from below the gate to above it, so
     the total is w_gate times the probability, under the belief, that the crossing happens outside
-    the two obstacles: 0 for a hand passing between two well-seen obstacles, about 0.5 for one
-    aimed between two unseen obstacles of the default prior, 1 for a hand going around.  The
-    two tails are disjoint events while the obstacles are apart, so P_out is their sum.  The cost
-    is an event cost, not a rate: it does not scale with tau.
+    the segment between the two obstacles: 0 for a hand passing between two well-seen obstacles,
+    0.46 for one aimed between two unseen obstacles of the default prior, 1 for a hand going
+    around.  X and Y are jointly normal under the belief (variances s_1^2, s_2^2, covariance
+    e^T (Sigma_h2 + Sigma_1h - Sigma_12 - Sigma_hh) e, -e^T Sigma_hh e for the compact beliefs), so
+    P(X >= 0, Y >= 0) is a bivariate normal orthant (`bivariate_normal_orthant`): each outcome is
+    counted once.  (The sum Phi(-X/s_1) + Phi(-Y/s_2) of earlier versions counted an inverted gate,
+    b2 left of b1 beyond the hand, twice: 0.529 for that unseen gate.)  The cost is an event cost, not a rate: it does not scale with tau.
     """
     m = max(1, int(p.obstacle_substeps))
     total = 0
@@ -122,13 +156,15 @@ def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_
         s1 = ca.sqrt(ca.mtimes([e.T, S1, e]) + p.obstacle_variance)
         s2 = ca.sqrt(ca.mtimes([e.T, S2, e]) + p.obstacle_variance)
         sn = ca.sqrt(0.5 * (ca.mtimes([n.T, S1, n]) + ca.mtimes([n.T, S2, n])) + p.obstacle_variance)
+        S_hh, S_cross = _gate_cross_covariance(P, hand_elem, ea, eb, rep, certainty_equivalent)
+        rho = ca.mtimes([e.T, S_cross - S_hh, e]) / (s1 * s2)
         h0 = s[hand_idx:hand_idx + 2]
         step = a[a_idx:a_idx + 2]
         for j in range(m):
             start, end = h0 + (j / m) * step, h0 + ((j + 1) / m) * step
             mass = normal_cdf(ca.dot(n, end - centre) / sn) - normal_cdf(ca.dot(n, start - centre) / sn)
             mid = 0.5 * (start + end)
-            outside = normal_cdf(-ca.dot(e, mid - b1) / s1) + normal_cdf(-ca.dot(e, b2 - mid) / s2)
+            outside = 1 - bivariate_normal_orthant(ca.dot(e, mid - b1) / s1, ca.dot(e, b2 - mid) / s2, rho)
             total = total + mass * outside
     return p.gate_weight * total
 

@@ -23,6 +23,7 @@ from . import layout
 LATENCY_MODELS = ("paper", "gaussian")
 LATENCY_NORMS = ("paper", "shifted")
 PROPRIOCEPTIVE_CAPS = ("fusion", "none")
+OBSERVATION_NOISES = ("mean", "expected")
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,8 @@ class ModelParameters:
     # Proprioception and how it caps vision for the hands (eq. 8, read as a cap, docs/model.md).
     sigma_p: float
     proprioceptive_cap: str  # "fusion": 1/(1/sigma_p + 1/v); "none": vision only
+    # W of the belief update: "mean" W(mean) (the paper's EKF), "expected" E_b[W] (issue 21).
+    observation_noise: str
     # Costs (eq. 9 and the terminal cost), see costs.py for the tau scaling.
     action_weight: float
     eye_action_weight: float

@@ -205,7 +205,7 @@ def world_setting(cfg: dict) -> dict:
     fixed = world["scene"]
     if fixed is not None:
         fixed = {"target": fixed["target"], "obstacles": fixed["gates"]["left"] + fixed["gates"]["right"]}
-    return {"prior_scale": world["prior_scale"], "scene": fixed}
+    return {"model": world["model"], "prior_scale": world["prior_scale"], "scene": fixed, "drift": world["drift"]}
 
 
 def run_settings(cfg: dict) -> RunSettings:
@@ -270,6 +270,10 @@ def check_simulate_config(cfg: dict):
     if policy != "open_loop" and cfg["solver"]["name"] not in METHODS:
         raise ConfigError(f"simulate.policy: {policy} needs DDP's feedback gains; solver.name "
                           f"{cfg['solver']['name']} gives none (use policy open_loop, or solver ddp | ilqr)")
+    world = cfg["world"]
+    if (world["model"] == "scene") != (world["scene"] is not None):
+        raise ConfigError(f"world.scene: expected a scene exactly when world.model is scene (world.model "
+                          f"{world['model']}, world.scene {'set' if world['scene'] is not None else 'null'})")
 
 
 def problem_differences(cfg: dict, theirs: dict) -> list[str]:

@@ -6,6 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import NamedTuple
 
+import numpy as np
+
 from .. import config as config_mod
 from .. import runs
 from ..analysis.metrics import analyse
@@ -81,8 +83,10 @@ def plan_policy(s: RunSettings, which: str, from_dir: Path | None, echo=log, war
     return PlannedPolicy(problem, arrays, summary)
 
 
-def simulate_figures(out_dir: Path, s: RunSettings, batches: dict, outcomes: dict, report: dict) -> list[str]:
-    """figure2.png (the model's figure 2, one panel per planner) and outcomes.png."""
+def simulate_figures(out_dir: Path, s: RunSettings, batches: dict, outcomes: dict, report: dict,
+                     planned_means: dict) -> list[str]:
+    """figure2.png (the model's figure 2, one panel per planner: the successful trials, the nominal
+    plan `planned_means[which]` (N+1, 17) overlaid) and outcomes.png."""
     from ..analysis.trial_plots import plot_figure2, plot_outcomes
 
     formats = s.output.formats
@@ -90,10 +94,15 @@ def simulate_figures(out_dir: Path, s: RunSettings, batches: dict, outcomes: dic
     for which, batch in batches.items():
         rows = outcomes[which].arrays("x")
         agg = report["planners"][which]
-        panels.append({"title": f"{which.replace('_', ' ')} plan, {s.simulate.policy}: {agg['trials']} trials\n"
+        ok = np.asarray(outcomes[which].success, bool)
+        if not ok.any():  # nothing succeeded: draw all trials rather than none
+            ok = np.ones_like(ok)
+        kept = ok[np.asarray(rows["x_fixation_trial"], int)]  # the successful trials' fixations
+        panels.append({"title": f"{which.replace('_', ' ')} plan, {s.simulate.policy}\n{int(ok.sum())} successful "
+                                f"of {agg['trials']} trials drawn (failed left out)\n"
                                 f"success {agg['success']['p']:.3f}, collision {agg['collision']['p']:.3f}",
-                       "states": batch.true_states, "fixation_xy": rows["x_fixation_xy"],
-                       "fixation_label": rows["x_fixation_label"]})
+                       "states": batch.true_states[ok], "fixation_xy": rows["x_fixation_xy"][kept],
+                       "fixation_label": rows["x_fixation_label"][kept], "plan": planned_means[which]})
     written, _ = plot_figure2(panels, s.obstacle_size, out_dir / "figure2.png", formats=formats)
     more, _ = plot_outcomes(report["planners"], report["paired"], out_dir / "outcomes.png", formats=formats)
     return written + more
@@ -138,7 +147,8 @@ def run_simulate(cfg: dict, config_path: str | None, from_dir: str | None = None
     report["paired"]["first"], report["paired"]["second"] = PLANNERS
     if s.output.figures:
         report["figures"] = [str(run.out_dir / Path(p).name)
-                             for p in simulate_figures(run.write_dir, s, batches, outcomes, report)]
+                             for p in simulate_figures(run.write_dir, s, batches, outcomes, report,
+                                                       {w: planned[w].arrays["belief"] for w in PLANNERS})]
     plans = {PLAN_FILES[which]: planned[which].arrays for which in PLANNERS}
     runs.write_simulate(run.write_dir, s.config, plans, trials_arrays(planned["belief"].problem, worlds, batches, outcomes),
                         report)

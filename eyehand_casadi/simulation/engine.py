@@ -13,6 +13,10 @@ releases the GIL).  NEES is computed in the same generated code.
 Policies:
 - `open_loop`: U replayed (K = 0);
 - `feedback`: DDP's local policy about the plan, u = U + K (b - B);
+- `mean_feedback`: the same with the gains on the covariance parameters not applied, u = U +
+  K_mean (s - S): the covariance gains act on P - P_plan, which the trials' P departs from for
+  reasons the mean does not share (with W(mean) the nominal variances are ~10x too small), and
+  pushed both hands outward at the gates (issue 21);
 - `replan`: every `replan_every` steps, re-solve from the current belief over the remaining
   horizon (the task ends at the fixed time N tau), warm-started by the shifted plan (its controls
   and beliefs); between replans the feedback policy of the newest plan.  The solves are a Python

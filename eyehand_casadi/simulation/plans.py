@@ -101,6 +101,10 @@ def checked_plan(problem: EyeHandProblem, plan, policy: str) -> TrialPlan:
     if plan.K is None:
         raise ValueError(f"plan.gains: policy {policy} needs the plan's feedback gains (N, 6, nx)")
     _check_shape("gains", plan.K, (N, nu, nx))
+    if policy == "mean_feedback":  # the gains on the covariance parameters not applied (engine docstring)
+        K = plan.K.copy()
+        K[:, :, layout.NX_MEAN:] = 0.0
+        return TrialPlan(plan.U, plan.X, K)
     return plan
 
 

@@ -9,7 +9,7 @@ Python loop over steps) without CasADi:
   the mean at the start of the step);
 - EKF: predict by eq. 2/5 and H = Sigma + Q (F_s = I: the mean dynamics move hands and scene by
   constants), update with the textbook gain K = H (H + W)^-1 on the innovation z - s_pred, W at the
-  ESTIMATED mean (eq. 3, 4); the covariance by eq. 4 in the belief's representation.
+  ESTIMATED mean or its expectation under the belief (model.observation_noise) (eq. 3, 4); the covariance by eq. 4 in the belief's representation.
 
 Signatures:
 
@@ -30,6 +30,7 @@ import numpy as np
 from ..model import layout
 from ..model.belief import _TRIL
 from ..model.dynamics import process_noise_covariance
+from ..model.observation import quadrature_rule
 from ..problem import EyeHandProblem
 
 UNC = np.asarray(layout.UNCERTAIN_COORDS)
@@ -77,19 +78,38 @@ class NumpyTrialModel:
             out[:, layout.K] = p.tau + k / (1 + p.alpha_k * speed)
         return out
 
-    def observation_variances(self, s):
-        """W (T, 14), eq. 6-8 with the proprioceptive cap, per step (density / tau)."""
+    def _vision(self, name, kd, d):
+        """Eq. 6-8 of one element at distances d (any shape), kd broadcast against it."""
+        p = self.p
+        vision = kd + p.sigma_o * sigmoid((d - p.eta) / p.l_d)
+        if name.startswith("hand") and p.proprioceptive_cap == "fusion":
+            vision = 1 / (1 / p.sigma_p + 1 / vision)
+        return vision
+
+    def observation_variances(self, s, variances=None):
+        """W (T, 14), eq. 6-8 with the proprioceptive cap, per step (density / tau): at the states s
+        (T, 17), or with `variances` (T, 14) its expectation over N(s, variances) by the folded
+        Gauss-Hermite rule of observation.quadrature_rule (model.observation_noise: expected)."""
         p = self.p
         gaze = s[:, layout.GAZE:layout.GAZE + 2]
         kd = p.delay_amplitude * sigmoid((p.mu - s[:, layout.K]) / p.l_k)
         cols = []
-        for name, i in zip(layout.UNCERTAIN_ELEMENTS, layout.UNCERTAIN_STATE_INDEX):
+        for e, (name, i) in enumerate(zip(layout.UNCERTAIN_ELEMENTS, layout.UNCERTAIN_STATE_INDEX)):
             d = np.sqrt(np.sum((s[:, i:i + 2] - gaze) ** 2, axis=1) + p.distance_eps ** 2)
-            vision = kd + p.sigma_o * sigmoid((d - p.eta) / p.l_d)
-            if name.startswith("hand") and p.proprioceptive_cap == "fusion":
-                vision = 1 / (1 / p.sigma_p + 1 / vision)
-            cols.append(vision)
+            if variances is None:
+                cols.append(self._vision(name, kd, d))
+                continue
+            u1, u2, w = quadrature_rule()
+            sd = np.sqrt(0.5 * (variances[:, 2 * e] + variances[:, 2 * e + 1]))[:, None]
+            dq = np.sqrt((d[:, None] + sd * u1) ** 2 + (sd * u2) ** 2)
+            cols.append(self._vision(name, kd[:, None], dq) @ w)
         return np.repeat(np.stack(cols, axis=1), 2, axis=1) / p.tau
+
+    def filter_noise(self, s, P):
+        """The filter's W (T, 14): at the estimated means, or E_b[W] (model.observation_noise)."""
+        if self.p.observation_noise != "expected":
+            return self.observation_variances(s)
+        return self.observation_variances(s, np.diagonal(self.covariance(P), axis1=1, axis2=2))
 
     def covariance(self, P):
         """Sigma (T, 14, 14) of belief parameters P (T, size)."""
@@ -137,7 +157,7 @@ def numpy_segment(model: NumpyTrialModel, x0, b0, U, K, B, process, observation)
         x_next[:, UNC] += process[:, k] @ model.R_Q.T
         z = x_next[:, UNC] + np.sqrt(W_true) * observation[:, k]
         s_pred = model.mean_step(s, u)
-        P_next, gain = model.filter_update(P, model.observation_variances(s))
+        P_next, gain = model.filter_update(P, model.filter_noise(s, P))
         innovation = z - s_pred[:, UNC]
         s_pred[:, UNC] += gain * innovation if gain.ndim == 2 else np.einsum("tij,tj->ti", gain, innovation)
         x, b = x_next, np.concatenate([s_pred, P_next], axis=1)

@@ -13,7 +13,7 @@ from ..codegen import CodegenOptions, compile_functions
 from ..model import layout
 from ..model.belief import _forward_substitution
 from ..model.dynamics import mean_step
-from ..model.observation import observation_variances
+from ..model.observation import belief_observation_variances, observation_variances
 from ..problem import EyeHandProblem, belief_step
 from .plans import BLOCK_TRIALS
 from .reference import NumpyTrialModel, numpy_segment, process_noise_root
@@ -28,7 +28,7 @@ def trial_step(problem: EyeHandProblem) -> ca.Function:
 
     True state: x' = f_mean(x, u) + R_Q xi_process on the uncertain coordinates (eq. 2, 5);
     observation z = x'_unc + sqrt(W(x)) xi_obs (eq. 6-8 at the true state); EKF: the planner's
-    belief step (eq. 2, 5, 4, W at the estimated mean) plus the innovation term K_kf (z - s_pred),
+    belief step (eq. 2, 5, 4, W at the estimated mean or E_b[W], model.observation_noise) plus the innovation term K_kf (z - s_pred),
     K_kf = Sigma' W^-1 (the gain H (H + W)^-1 written with the posterior, which eq. 4 already gives).
     """
     p, rep = problem.params, problem.representation
@@ -39,7 +39,7 @@ def trial_step(problem: EyeHandProblem) -> ca.Function:
     u = uff + ca.mtimes(ca.reshape(Kc, nu, nx), b - bref)
     s, P = b[:nm], b[nm:]
     s_pred, P_next = belief_step(s, P, u, rep, p)
-    W_est = observation_variances(s, p)
+    W_est = belief_observation_variances(s, rep.variances(P), p)  # the filter's W, as the planner's
     unc = list(layout.UNCERTAIN_COORDS)
     R_Q = process_noise_root(problem)
     diagonal_q = np.count_nonzero(R_Q - np.diag(np.diag(R_Q))) == 0

@@ -19,11 +19,23 @@ sampled.  Order of the draws: the 14 initial deviations, then process (N, 14), t
 (N, 14).
 
 `world` (the parsed `world` config section; None or {} = the planner's prior):
-- `prior_scale` (float > 0, default 1): the true initial state is drawn from the prior mean with
-  covariance prior_scale * Sigma_0 (a world narrower or wider than the planner assumes);
-- `scene` (None, a `Scene`, or a mapping {"target": [x, y], "obstacles": [[x, y] x 4]}): a fixed
-  true scene: target and obstacles at these positions in every trial, not sampled (the hands still
-  are).
+- `model` (WORLD_MODELS; default "independent", or "scene" when a scene is given):
+  "independent": the true initial state drawn from the prior N(mean, prior_scale * Sigma_0), each
+  obstacle on its own (a gate's squares may overlap or turn);
+  "rigid": the experiment's geometry with a perceptual error: each gate's two obstacles shifted
+  together by one draw of an obstacle's prior deviation (the first obstacle's draw of the
+  independent world: the two models share their streams), the target by its own, the hands as in
+  "independent"; every gate keeps its shape (passable), each obstacle's marginal is the prior's;
+  "nominal": the true initial state is the prior mean (no initial draw; the noise streams are drawn);
+  "scene": a fixed true scene (`scene`), target and obstacles there in every trial, the hands drawn;
+- `prior_scale` (float > 0, default 1): the initial draws' covariance is prior_scale times the
+  prior's (a world narrower or wider than the planner assumes);
+- `scene` (None, a `Scene`, or a mapping {"target": [x, y], "obstacles": [[x, y] x 4]}): the
+  scene of model "scene" (and only of it);
+- `drift` (bool, default True): the true target and obstacles move by eq. 5's process noise
+  (sigma_c, the shared offsets) as the filter assumes; False: they stand still, the process noise
+  being the agent's fading memory of where they are (the filter still adds it).  The draws are the
+  same either way (the scene's process draws are zeroed), so the two are paired.
 Gaze and k are known exactly: their true values are the prior mean's.
 """
 from __future__ import annotations
@@ -33,11 +45,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..choices import WORLD_MODELS
 from ..model import layout
 from ..model.parameters import Scene
 from ..problem import EyeHandProblem
 
-WORLD_KEYS = ("prior_scale", "scene")
+WORLD_KEYS = ("model", "prior_scale", "scene", "drift")
+GATE_PAIRS = ((3, 4), (5, 6))  # uncertain-element indices (obstacle1, obstacle2), (obstacle3, obstacle4)
 
 
 @dataclass(frozen=True)
@@ -107,7 +121,8 @@ def _fixed_scene(scene) -> np.ndarray:
     return xy
 
 
-def _world_settings(world) -> tuple[float, np.ndarray | None]:
+def _world_settings(world) -> tuple[str, float, np.ndarray | None, bool]:
+    """(model, prior_scale, the fixed scene's 10 coordinates or None, drift), checked."""
     world = {} if world is None else world
     if not isinstance(world, Mapping):
         raise ValueError(f"world: expected a mapping with keys {', '.join(WORLD_KEYS)}")
@@ -119,7 +134,30 @@ def _world_settings(world) -> tuple[float, np.ndarray | None]:
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not np.isfinite(scale) or scale <= 0:
         raise ValueError(f"world.prior_scale: expected a number > 0, got {scale!r}")
     scene = world.get("scene")
-    return float(scale), None if scene is None else _fixed_scene(scene)
+    model = world.get("model") or ("independent" if scene is None else "scene")
+    if model not in WORLD_MODELS:
+        raise ValueError(f"world.model: expected one of {', '.join(WORLD_MODELS)}, got {model!r}")
+    if (model == "scene") != (scene is not None):
+        raise ValueError("world.scene: expected a scene exactly when world.model is scene"
+                         f" (world.model {model}, world.scene {'set' if scene is not None else 'null'})")
+    drift = world.get("drift", True)
+    if not isinstance(drift, bool):
+        raise ValueError(f"world.drift: expected true or false, got {drift!r}")
+    return model, float(scale), None if scene is None else _fixed_scene(scene), drift
+
+
+def initial_deviation(model: str, root: np.ndarray, marginal_sd: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The 14 true deviations from the prior mean of one world from its 14 standard-normal draws z.
+    independent: root z (root root^T = the scaled prior covariance); rigid: z of each gate's first
+    obstacle moves both (x and y each), scaled by the marginal standard deviations; nominal: 0."""
+    if model == "nominal":
+        return np.zeros_like(z)
+    if model != "rigid":
+        return root @ z
+    shared = z.copy()
+    for first, second in GATE_PAIRS:
+        shared[2 * second:2 * second + 2] = z[2 * first:2 * first + 2]
+    return marginal_sd * shared
 
 
 def sample_worlds(problem: EyeHandProblem, trials: int, seed: int, world: Mapping | None = None,
@@ -131,9 +169,10 @@ def sample_worlds(problem: EyeHandProblem, trials: int, seed: int, world: Mappin
         raise ValueError(f"first: expected an integer >= 0, got {first!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
-    scale, fixed = _world_settings(world)
+    model, scale, fixed, drift = _world_settings(world)
     N, n_unc = problem.N, layout.N_UNCERTAIN
-    root = _matrix_root(scale * prior_covariance(problem))
+    covariance = scale * prior_covariance(problem)
+    root, marginal_sd = _matrix_root(covariance), np.sqrt(np.diag(covariance))
     mean = problem.scene.initial_mean()
     x0 = np.tile(mean, (trials, 1))
     process = np.empty((trials, N, n_unc))
@@ -142,11 +181,13 @@ def sample_worlds(problem: EyeHandProblem, trials: int, seed: int, world: Mappin
     index = np.arange(first, first + trials)
     for j, i in enumerate(index):
         rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(int(i),)))
-        x0[j, unc] += root @ rng.standard_normal(n_unc)
+        x0[j, unc] += initial_deviation(model, root, marginal_sd, rng.standard_normal(n_unc))
         process[j] = rng.standard_normal((N, n_unc))
         observation[j] = rng.standard_normal((N, n_unc))
     if fixed is not None:
         x0[:, layout.TARGET:] = fixed
+    if not drift:
+        process[:, :, 4:] = 0.0  # the target and obstacles' coordinates (the hands' are 0-3)
     return TrialWorlds(x0, process, observation, int(seed), index)
 
 
