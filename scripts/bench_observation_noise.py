@@ -18,6 +18,7 @@ import time
 
 from eyehand_casadi import config as config_mod
 from eyehand_casadi.pipeline import build, ddp_solver
+from eyehand_casadi.pipeline.settings import run_settings, search_options
 from eyehand_casadi.search import build_starts
 
 
@@ -39,10 +40,11 @@ def measure(mode: str, N: int, tau: float, iterations: int, repeats: int) -> dic
     cfg = config_mod.load_config(None, [f"model.observation_noise={mode}", f"horizon.N={N}", f"horizon.tau={tau}",
                                         f"solver.max_iterations={iterations}", "solver.verbose=0"])
     t0 = time.perf_counter()
-    problem, _ = build(cfg, lambda m: None)
-    solver = ddp_solver(cfg, problem, echo=lambda m: None)
+    s = run_settings(cfg)
+    problem, _ = build(s, lambda m: None)
+    solver = ddp_solver(s, problem, echo=lambda m: None)
     build_s = time.perf_counter() - t0
-    start = next(s for s in build_starts(problem, cfg["search"]) if s.stage == "schedule")
+    start = next(s for s in build_starts(problem, search_options(cfg)) if s.stage == "schedule")
     engine = solver.engine.compiled
     X, _ = problem.ocp.rollout(start.U0)
     U = start.U0

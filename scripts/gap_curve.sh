@@ -1,5 +1,5 @@
 #!/bin/sh
-# Success against the free gap between a gate's squares (docs/closed_loop.md), at N 40:
+# Success against the free gap between a gate's squares (docs/results/closed-loop.md), at N 40:
 #   sh scripts/gap_curve.sh mean|expected [trials]
 # The squares' half-width is scene.obstacle_size (0.012): centres gap + 0.024 apart, each gate
 # centred where the default scene centres it.  Writes runs/gap-NOISE-GAP/ and prints the last line.

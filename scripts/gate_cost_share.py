@@ -17,11 +17,12 @@ import numpy as np
 
 from eyehand_casadi import config as config_mod
 from eyehand_casadi.model.belief import make_representation
+from eyehand_casadi.pipeline.settings import model_parameters
 from eyehand_casadi.model.costs import gate_cost
 
 
 def gate_cost_along(cfg: dict, X: np.ndarray, U: np.ndarray, certainty_equivalent: bool) -> float:
-    p = config_mod.model_parameters(cfg)
+    p = model_parameters(cfg)
     rep = make_representation(cfg["belief"])
     s, P, a = ca.SX.sym("s", 17), ca.SX.sym("P", rep.size), ca.SX.sym("a", 6)
     fn = ca.Function("gate", [s, P, a], [gate_cost(s, P, a, rep, p, certainty_equivalent)])
