@@ -62,7 +62,14 @@ class Replanner:
     def solve(self, b: np.ndarray, U0: np.ndarray, X0: np.ndarray, old: TrialPlan) -> tuple[TrialPlan, dict]:
         """The new plan from belief b, warm-started by (U0, X0), and {status, iterations, solve_time_s};
         the old (shifted) plan if the solve gives no finite plan (status "failed").  Gains: zero if
-        the solver has none."""
+        the solver has none.
+
+        From b != X0[0] DDP's first forward pass tracks X0 with the plan's gains, and that first step
+        can raise the cost (issue 10's note: 0.61 -> 3.65, lambda to 1e7) before the solve
+        converges.  The open-loop rollout of U0 from b instead (a feasible start) was measured and
+        is worse: N 40, replan every 8, 80 independent worlds: belief-space failure 0.8875 against
+        0.750 with this warm start (CE 0.925 / 0.913; McNemar p 0.51 against 0.001;
+        docs/results/closed-loop.md), so X0 stays."""
         solver = self.solver(U0.shape[0])
         solver.problem.x0 = np.array(b, float)
         failed = {"status": "failed", "iterations": 0, "solve_time_s": 0.0}
