@@ -24,7 +24,7 @@ def cheap_plan(cache_dir, noise: str, certainty_equivalent: bool = False):
     """(cfg, problem, plan) at N 40: the belief plan from the search's first saccadic start, the
     certainty-equivalent one from the still-gaze start (where every start of its search ends)."""
     cfg = config_mod.load_config(None, ["horizon.tau=0.075", "horizon.N=40", "solver.verbose=0",
-                                        f"model.observation_noise={noise}", f"codegen.cache_dir={cache_dir}"])
+                                        f"model.observation_noise={noise}"])  # the cache: conftest's EYEHAND_CACHE_DIR
     s = run_settings(cfg)
     problem, _ = build(s, lambda m: None, certainty_equivalent=certainty_equivalent)
     stage = "plain" if certainty_equivalent else "schedule"
