@@ -17,11 +17,7 @@ nlp:
   warm_start: null
 codegen:
   enabled: true
-  compiler: cc
-  flags: -O2
   compile_full: false
-  flags_full: -O2
-  cache_dir: null
 seed: 0
 horizon:
   tau: 0.02
@@ -135,14 +131,12 @@ search:
   surrogate_plans: 3
   workers: 0
   executor: local
-  scheduler: null
 simulate:
   trials: 1000
   policy: feedback
   replan_every: 15
   workers: 0
   executor: local
-  scheduler: null
 world:
   prior_scale: 1.0
   scene: null

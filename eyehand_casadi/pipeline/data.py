@@ -32,8 +32,10 @@ SYNTHETIC_TRUTH = "synthetic_truth.json"
 
 
 def load_scene(path) -> SceneSettings:
-    """A scene config file (a data set's scene, a run's config.yaml) as SceneSettings."""
-    return scene_settings(load_config(path))
+    """A scene config file (a data set's scene, a run's config.yaml) as SceneSettings.  Read as a
+    run directory's config: keys an older version wrote and that no longer choose anything
+    (codegen.compiler, ...) are dropped rather than refused, since only the scene is used."""
+    return scene_settings(load_config(path, run_directory=True))
 
 
 def read_run(run_dir: str) -> tuple[SceneSettings, dict]:
