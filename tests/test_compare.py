@@ -78,6 +78,7 @@ def test_nlp_solver_warm_started_from_a_saved_solution(coarse_cfg, tmp_path):
     from eyehand_casadi.pipeline import run_solve
 
     cfg = copy.deepcopy(coarse_cfg)
+    cfg["horizon"]["refine_levels"] = 0  # the warm start needs the solution at the config's own step
     cfg["output"].update(dir=str(tmp_path / "ddp"), figures=False)
     ddp_run = run_solve(cfg, None, echo=lambda m: None)
     cfg = copy.deepcopy(coarse_cfg)
