@@ -29,11 +29,15 @@ install: $(BIN)/.installed
 solve: $(BIN)/.installed
 	$(BIN)/eyehand-solve --config configs/default.yaml
 
+# -n 2 --dist loadfile: both cores (pytest-xdist), each test module on one worker (its shared
+# fixtures are built once).  XDIST= runs in one process (e.g. to debug a failure).
+XDIST ?= -n 2 --dist loadfile
+
 test: $(BIN)/.installed
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow" $(XDIST)
 
 test-all: $(BIN)/.installed
-	$(BIN)/python -m pytest -q --durations=15
+	$(BIN)/python -m pytest -q --durations=15 $(XDIST)
 
 # NO_MKDOCS_2_WARNING: mkdocs-material's banner about its own end of life (not about these docs)
 docs: $(BIN)/.installed
@@ -47,7 +51,7 @@ test-latest:
 	$(LATEST)/bin/python -m pip install --quiet --upgrade pip
 	$(LATEST)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager -e '.[test]'
 	$(LATEST)/bin/python scripts/lock_drift.py $(CONSTRAINTS)
-	$(LATEST)/bin/python -m pytest -q -m "not slow" -p no:cacheprovider
+	$(LATEST)/bin/python -m pytest -q -m "not slow" -p no:cacheprovider $(XDIST)
 
 lock:
 	rm -rf $(LOCKVENV)

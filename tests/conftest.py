@@ -9,9 +9,22 @@ matplotlib.use("Agg")
 
 
 @pytest.fixture(scope="session")
-def cache_dir(tmp_path_factory):
-    """One code-generation cache for the whole session, so each library is compiled once."""
-    return tmp_path_factory.mktemp("codegen-cache")
+def cache_dir(tmp_path_factory, xdist_worker):
+    """One code-generation cache for the whole session, so each library is compiled once.  Under
+    pytest-xdist (`-n 2`) the workers share it (the directory beside their own temporary roots):
+    the cache is safe to share (one flock per library, atomic renames: eyehand_casadi/codegen.py),
+    and a cache per worker would compile every library twice."""
+    if xdist_worker == "master":
+        return tmp_path_factory.mktemp("codegen-cache")
+    shared = tmp_path_factory.getbasetemp().parent / "codegen-cache"
+    shared.mkdir(exist_ok=True)
+    return shared
+
+
+@pytest.fixture(scope="session")
+def xdist_worker(request):
+    """pytest-xdist's worker name ("gw0", ...), or "master" without it (`make test` runs either)."""
+    return getattr(request.config, "workerinput", {}).get("workerid", "master")
 
 
 @pytest.fixture(scope="session")
