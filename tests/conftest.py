@@ -51,9 +51,21 @@ def _no_user_cache(monkeypatch, tmp_path_factory, cache_dir):
     # toolchain and scheduler variables of the developer's shell do not reach the tests.
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.getbasetemp() / "xdg-cache"))
     monkeypatch.setenv("EYEHAND_CACHE_DIR", str(cache_dir))
-    for name in ("EYEHAND_CC", "EYEHAND_CFLAGS", "EYEHAND_NLP_CFLAGS", "EYEHAND_SCHEDULER"):
+    for name in ("EYEHAND_CC", "EYEHAND_SCHEDULER"):
         monkeypatch.delenv(name, raising=False)
+    for name in ("EYEHAND_CFLAGS", "EYEHAND_NLP_CFLAGS"):
+        monkeypatch.setenv(name, TEST_CFLAGS)
     yield
+
+
+# The suite compiles ~45 generated libraries (~50 MB of C: a belief form, parameter set or step
+# each); at the shipped -O2 that is most of its time.  It compiles them at -O0 instead: measured on
+# the 2.6 MB derivative library, gcc -O0 takes 4.1 s of CPU against 39 s at -O2, and the library
+# evaluates 1.5x slower (1.70 ms against 1.13 ms for all its functions).  Without -march gcc emits
+# no fused multiply-adds at either level, so the results are the same IEEE arithmetic.  The shipped
+# flags are still compiled and checked: compile_functions' own default (-O2) in tests/test_codegen.py
+# and the CodegenOptions defaults in tests/test_architecture.py (which clears these variables).
+TEST_CFLAGS = "-O0"
 
 
 def pytest_configure(config):

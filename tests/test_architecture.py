@@ -224,8 +224,12 @@ def test_config_options_build_the_solver_options_unchanged(default_cfg):
     assert nlp_options(default_cfg) == NLPOptions()
     import os
 
-    # the environment's cache (conftest), nothing else: the defaults of CodegenOptions
-    assert codegen_options(default_cfg) == CodegenOptions(cache_dir=os.environ["EYEHAND_CACHE_DIR"])
+    # the environment's cache (conftest), nothing else: the defaults of CodegenOptions (without the
+    # suite's own compiler flags, conftest.TEST_CFLAGS, which the environment sets)
+    with pytest.MonkeyPatch.context() as mp:
+        for name in ("EYEHAND_CFLAGS", "EYEHAND_NLP_CFLAGS"):
+            mp.delenv(name)
+        assert codegen_options(default_cfg) == CodegenOptions(cache_dir=os.environ["EYEHAND_CACHE_DIR"])
     cfg = copy.deepcopy(default_cfg)
     cfg["solver"]["tol_grad"] = 1e-3
     assert ddp_options(cfg, "ilqr") == DDPOptions(method="ilqr", tol_grad=1e-3)
