@@ -5,7 +5,8 @@ single-step search, in one run, on the config's search.workers (0: all cores).
     python scripts/bench_refine.py [--config FILE] [--set KEY=VALUE ...] [--repeats 1] [--json FILE]
                                    [--variant NAME KEY=VALUE[;KEY=VALUE...]] ... [--check-tau 0.0025]
 
-For each variant (`single`: the config with horizon.refine_levels=0; `default`: the config as it is;
+For each variant (`single`: today's single-step search, the config with horizon.refine_levels=0 and stage
+3's pattern steps down to 0.02 s (SINGLE_STEPS); `default`: the config as it is;
 any --variant: the config with those overrides) it runs the three search stages, timed apart, then
 the refinement (eyehand_casadi.search.refine, as eyehand-solve does), and reports per stage: plans, solve
 time summed over plans, iterations, time per iteration (and as a multiple of the derivative floor:
@@ -14,7 +15,7 @@ floor_function); per refinement level: tau, N, plans, iterations, time; the repo
 leads; the total wall time, and its ratio to the single-step search's in the same run.  The
 machine's load average is printed with every timing (the machine may be shared: compare ratios).
 
---check-tau T: the reported plan of the `default` variant (its search's plan) re-solved directly at
+--check-tau T: the reported plan of each refined variant (its search's plan) re-solved directly at
 step T from its resampled controls, and the reported leads and cost against it (issue 22's "Done
 when": leads within 0.02 s, cost within 0.1 %).
 
@@ -37,6 +38,11 @@ from eyehand_casadi.pipeline import NEAR_OPTIMAL, RunSettings, build, local_solv
 from eyehand_casadi.search import (Search, SearchOptions, SearchResult, StartRunner, build_starts,  # noqa: E402
                                    distinct_best, route_starts)
 from eyehand_casadi.search.refine import band_indices, plan_numbers, refine, resample_controls  # noqa: E402
+
+
+# today's single-step search (main before issue 22's speed change): no refinement, and stage 3's pattern
+# steps down to one search step (the default now stops at 0.08 s: the refinement re-times the plans)
+SINGLE_STEPS = "search.refine_steps_s=[0.32, 0.16, 0.08, 0.04, 0.02]"
 
 
 def quiet(*_a, **_k):
@@ -151,7 +157,8 @@ def print_variant(name: str, v: dict, single_total: float | None, floor: float |
     if d:
         for lv in d["levels"][1:]:
             print(f"  level {lv['level']}   tau {lv['tau']:<7g} N {lv['N']:5d}  {lv['plans']:3d} plans  "
-                  f"{sum(lv['iterations']):5d} it  {lv['time_s']:6.2f} s")
+                  f"{sum(lv['iterations']):5d} it  {lv['time_s']:6.2f} s"
+                  + (f"  ({lv['carried']} carried to the next level)" if lv.get("carried") is not None else ""))
         sb = d["search_best"]
         print(f"  search's best at its step: cost {sb['cost']:.6f}, leads {sb['leads_s']}")
         print(f"  refinement {v['refine_s']:.2f} s; converged {d['converged']}, cost error {d['cost_error']:.2g} "
@@ -171,7 +178,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     base = config_mod.load_config(args.config, args.set + ["solver.verbose=0"])
-    variants = [("single", ["horizon.refine_levels=0"]), ("default", [])]
+    variants = [("single", ["horizon.refine_levels=0", SINGLE_STEPS]), ("default", [])]
     variants += [(n, s.split(";")) for n, s in args.variant]
     levels_by_cfg, report = {}, {"load_start": load(), "variants": {}}
     print(f"load average at the start: {report['load_start']}")
@@ -187,7 +194,7 @@ def main(argv=None) -> int:
             report["floor_s"] = floor
         single = report["variants"].get("single", {}).get("total_s")
         print_variant(name, v, single, floor)
-        if args.check_tau and name == "default" and "_refined" in v:
+        if args.check_tau and "_refined" in v:
             v["check_tau"] = check_tau(v, levels, args.check_tau)
             c = v["check_tau"]
             print(f"  against a direct solve at tau {c['tau']:g} (N {c['N']}, {c['status']}, {c['iterations']} it): "

@@ -66,6 +66,7 @@ SCHEMA: dict[str, Any] = {
         "refine_levels": Field("int", lambda n: 0 <= n <= 6, "an integer from 0 to 6 (halvings of tau)"),
         "refine_lead_tol_s": between(1e-6, 1.0, "a time in seconds"),
         "refine_cost_tol": between(1e-9, 1.0, "a relative cost change"),
+        "refine_carry_within": between(0.0, 1.0, "a relative cost window"),
     },
     "belief": Field("str", choices=BELIEFS),
     "model": {

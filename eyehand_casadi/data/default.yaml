@@ -15,6 +15,8 @@ horizon:
                              # the search's best at 0.02 moved 0.42%, 0.19%, 0.10% per halving, its right lead 0.025 s from 0.01 to 0.005
   refine_lead_tol_s: 0.01    # the leads' tolerance between two levels (s)
   refine_cost_tol: 1.0e-3    # the cost's, relative
+  refine_carry_within: 3.0e-3 # after a level (not the last), only the band's plans within this of its best cost go to the next
+                             # one (level 0's band always goes whole). 1: all (docs/convergence.md, "What it costs")
 
 belief: isotropic            # isotropic (7 variances) | diagonal (14) | full (105, the general EKF); all exact here (docs/model.md)
 
@@ -137,7 +139,10 @@ search:                      # the outer search for the task's optimum (README, 
     - [left, right]
     - [right, left]
   refine_plans: 2            # stage 3: the jump times of this many best plans (one per order and routes) are optimised
-  refine_steps_s: [0.32, 0.16, 0.08, 0.04, 0.02]  # stage 3: pattern-search steps of a jump time, coarse to fine
+  refine_steps_s: [0.32, 0.16, 0.08]  # stage 3: pattern-search steps of a jump time, coarse to fine. Was [..., 0.04, 0.02]:
+                             # steps of 1-2 search steps tune the step-quantised timing that the refinement (horizon.refine_levels)
+                             # re-optimises anyway; without them the whole default costs what the single-step search did
+                             # (docs/convergence.md). With refine_levels 0, add 0.04 and 0.02 for the single-step search of before
   refine_max_solves: 48      # stage 3: at most this many local solves per plan refined
   init: null                 # a solution.npz (or .npz with controls [N, 6]) added as a start
   surrogate: false           # belief full: run the three stages on the scene with its correlations dropped (isotropic

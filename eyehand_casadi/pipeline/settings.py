@@ -300,7 +300,8 @@ def run_settings(cfg: dict) -> RunSettings:
         compare_tolerances=dict(cfg["compare"]),
         output=OutputSettings(cfg["output"]["dir"], cfg["output"]["figures"], tuple(cfg["output"]["formats"]),
                               cfg["output"]["animate"], cfg["output"]["animation_format"]),
-        refine=RefineOptions(hz["refine_levels"], hz["refine_lead_tol_s"], hz["refine_cost_tol"]))
+        refine=RefineOptions(hz["refine_levels"], hz["refine_lead_tol_s"], hz["refine_cost_tol"],
+                             hz["refine_carry_within"]))
 
 
 def simulate_record(s: RunSettings, from_dir: Path | None) -> dict:

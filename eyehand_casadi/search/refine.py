@@ -56,11 +56,14 @@ ORDER_BOUNDS = (0.5, 4.0)
 @dataclass(frozen=True)
 class RefineOptions:
     """The stopping rule: at most `max_levels` halvings of tau; stop when between the last two
-    levels every lead moved by < lead_tol_s and the cost by < cost_tol (relative)."""
+    levels every lead moved by < lead_tol_s and the cost by < cost_tol (relative).  After a level
+    that is not the last, only the band's plans within `carry_within` (relative) of that level's
+    best cost are carried to the next level (1.0: all of them); see `refine`."""
 
     max_levels: int
     lead_tol_s: float
     cost_tol: float
+    carry_within: float = 1.0
 
 
 @dataclass
@@ -79,6 +82,7 @@ class LevelRecord:
     plans: int
     iterations: list
     time_s: float
+    carried: int | None = None  # of the level's band, the plans solved at the next level (None: the last level)
 
 
 @dataclass
@@ -99,6 +103,10 @@ class DiscretisationRecord:
     search_best: dict = field(default_factory=dict)  # the search's best plan at its step (level 0 is the reported plan's)
     search_tau: float | None = None          # the search's step (the config's horizon.tau, N); the reported plan's
     search_N: int | None = None              # step is the finest level's
+    carry_within: float | None = None
+    # the band's plans not carried to a finer level (refine's carry rule): each with the level where
+    # it was last solved, its tau, cost (relative to that level's best), leads and fixation order
+    not_carried: list = field(default_factory=list)
     warm_start: str = "positions resampled linearly in time, controls their differences"
 
     def as_dict(self) -> dict:
@@ -206,6 +214,8 @@ class _Band:
         self.history = {i: [_numbers(problem, search.results[i])] for i in plans}
         self.active = list(plans)
         self.levels = [(problem.params.tau, problem.N, [search.results[i].iterations for i in plans], 0.0)]
+        self.carried: list[int] = [len(plans)]  # level 0's band is carried whole (its ranking is the coarsest)
+        self.not_carried: list[dict] = []
 
     def best(self) -> int:
         return self.active[best_index([self.results[i] for i in self.active])]
@@ -228,18 +238,37 @@ class _Band:
                 keep.append(i)
         self.active = [i for i in self.active if i in keep]
 
+    def carry(self, within: float, names: list[str]):
+        """Keep in the band only the plans within `within` (relative) of the level's best cost (the
+        best itself always); the others are listed in `not_carried` with their numbers here."""
+        b = self.best()
+        best, level = self.results[b].cost, len(self.levels) - 1
+        carried = [i for i in self.active if i == b or self.results[i].cost <= best + within * abs(best)]
+        tau = self.levels[-1][0]
+        for i in self.active:
+            if i not in carried:
+                n = self.history[i][-1]
+                self.not_carried.append({"start": names[i], "level": level, "tau": tau, "cost": n["cost"],
+                                         "cost_rel_best": n["cost"] / best - 1.0, "leads_s": n["leads_s"],
+                                         "fixation_order": n["fixation_order"]})
+        self.carried.append(len(carried))
+        self.active = carried
+
     def record(self, i: int) -> list[LevelRecord]:
         """The levels as plan i saw them."""
+        carried = self.carried + [None] * (len(self.levels) - len(self.carried))
         return [LevelRecord(lv, tau, N, n["cost"], n["leads_s"], n["fixation_order"], n["gates_passed"],
-                            n["status"], len(its), its, t)
-                for lv, (n, (tau, N, its, t)) in enumerate(zip(self.history[i], self.levels))]
+                            n["status"], len(its), its, t, c)
+                for lv, (n, (tau, N, its, t), c) in enumerate(zip(self.history[i], self.levels, carried))]
 
 
-def _finish(levels: list[LevelRecord], converged: bool, opts: RefineOptions, search_best: dict) -> DiscretisationRecord:
+def _finish(levels: list[LevelRecord], converged: bool, opts: RefineOptions, search_best: dict,
+            not_carried: list) -> DiscretisationRecord:
     err, p, extra = richardson([lv.cost for lv in levels])
     return DiscretisationRecord(levels, converged, err, None if err is None else err / abs(levels[-1].cost), p, extra,
                                 _lead_errors(levels) if len(levels) > 1 else {}, opts.lead_tol_s, opts.cost_tol,
-                                opts.max_levels, search_best, levels[0].tau, levels[0].N)
+                                opts.max_levels, search_best, levels[0].tau, levels[0].N, opts.carry_within,
+                                not_carried)
 
 
 def refine(problem: EyeHandProblem, search: SearchResult, plans: list[int], opts: RefineOptions,
@@ -249,8 +278,12 @@ def refine(problem: EyeHandProblem, search: SearchResult, plans: list[int], opts
     until the stopping rule of `opts` holds for the level's best plan against its own numbers at
     the level before (module docstring).  Each level's plans are warm-started from their previous
     level's, solved in parallel on `executor` (or `workers` forked processes); after each level
-    the band keeps the plans within `within` of its best (distinct ones).  `level_solver(tau, N)`
-    builds the problem at that step and its local solver U0 -> SolverResult."""
+    the band keeps the plans within `within` of its best (distinct ones), and when a finer level
+    follows, only those within `opts.carry_within` of the best are solved there (the others are
+    listed in the record's `not_carried`): after level 1 the ranking no longer changes by more
+    than a few tenths of a percent per level (docs/convergence.md), while level 0's, at the
+    search's step, does, so level 0's band is carried whole.  `level_solver(tau, N)` builds the
+    problem at that step and its local solver U0 -> SolverResult."""
     band = _Band(problem, search, plans)
     search_best = {"start": search.start.name, **band.history.get(search.best, [_numbers(problem, search.result)])[0]}
     converged = False
@@ -272,11 +305,13 @@ def refine(problem: EyeHandProblem, search: SearchResult, plans: list[int], opts
         if not _moved(before, now, opts):
             converged = True
             break
+        if level < opts.max_levels:
+            band.carry(opts.carry_within, [s.name for s in search.starts])
     b = band.best()
     levels = band.record(b)
     refined = SearchResult([band.starts[i] for i in band.active], [band.results[i] for i in band.active],
                            band.active.index(b), sum(lv.time_s for lv in levels))
-    return Refinement(_finish(levels, converged, opts, search_best), problem, refined)
+    return Refinement(_finish(levels, converged, opts, search_best, band.not_carried), problem, refined)
 
 
 def _fmt(v) -> str:
