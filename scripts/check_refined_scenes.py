@@ -3,7 +3,9 @@
 (search, then refinement), and per scene the search's step against the finest level: fixation
 order kept, both gates passed, converged or capped, leads and cost at each end, the band's leads.
 
-    python scripts/check_refined_scenes.py CONFIG ... [--set KEY=VALUE ...] [--json FILE]
+    python scripts/check_refined_scenes.py CONFIG ... [--set KEY=VALUE ...] [--json FILE] [--keep DIR]
+
+--keep DIR: each scene's run directory is kept as DIR/<config name> (summary.json, solution.npz).
 
 Exit 0 when every scene keeps its fixation order and passes both gates at the finest level, else 1.
 Slow at fine steps: run it with nice (each scene ~10 s on a quiet 2-core machine).
@@ -37,7 +39,7 @@ def check(path: str, sets: list[str], out: Path) -> dict:
            "gates_passed": s["gates_passed"], "cost_search": first.get("cost"), "cost_refined": s["cost"],
            "leads_search": first.get("leads_s"), "leads_refined": {g: v["lead_s"] for g, v in s["gaze_lead_s"].items()},
            "cost_error_rel": d.get("cost_error_rel"), "band_leads": s["near_optimal"]["lead_range_s"],
-           "tau": s["tau"]}
+           "tau": s["tau"], "plans_per_level": [lv["plans"] for lv in d["levels"]]}
     row["ok"] = row["order_search"] == row["order_refined"] and all(row["gates_passed"].values())
     return row
 
@@ -51,13 +53,14 @@ def main(argv=None) -> int:
     ap.add_argument("configs", nargs="+")
     ap.add_argument("--set", action="append", default=[])
     ap.add_argument("--json", default=None)
+    ap.add_argument("--keep", default=None)
     args = ap.parse_args(argv)
     rows = []
     print("config | tau | levels | converged | order kept | gates | cost search -> refined | leads search -> refined "
-          "(left/right, s) | band leads | time s (load)")
+          "(left/right, s) | band leads | plans per level | time s (load)")
     with tempfile.TemporaryDirectory() as tmp:
         for i, path in enumerate(args.configs):
-            r = check(path, args.set, Path(tmp) / f"run{i}")
+            r = check(path, args.set, Path(args.keep) / Path(path).stem if args.keep else Path(tmp) / f"run{i}")
             rows.append(r)
             band = r["band_leads"]
             print(f"{Path(path).stem} | {r['tau']:g} | {r['levels']} | {r['converged']} | "
@@ -65,7 +68,7 @@ def main(argv=None) -> int:
                   f"{r['cost_search']:.6f} -> {r['cost_refined']:.6f} | {fmt_leads(r['leads_search'])} -> "
                   f"{fmt_leads(r['leads_refined'])} | "
                   + "/".join("-" if band.get(g) is None else f"{band[g][0]:.2f}-{band[g][1]:.2f}" for g in ("left", "right"))
-                  + f" | {r['time_s']:.0f} ({r['load']})", flush=True)
+                  + f" | {'/'.join(map(str, r['plans_per_level']))} | {r['time_s']:.0f} ({r['load']})", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1, default=str))
     bad = [r["config"] for r in rows if not r["ok"]]

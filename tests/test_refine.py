@@ -64,6 +64,19 @@ def test_stopping_rule_needs_both_leads_and_the_cost_within_tolerance():
     assert _moved(a, _nums(0.6300, None, 0.200), opts)       # a lead vanished
 
 
+def test_band_adds_the_plans_not_carried_within_its_window():
+    from eyehand_casadi.pipeline.solve import _with_not_carried
+
+    near = {"within": 0.01, "plans": [{"gaze_lead_s": {"left": 0.15, "right": 0.20}},
+                                      {"gaze_lead_s": {"left": 0.13, "right": None}}]}
+    record = {"not_carried": [
+        {"cost_rel_best": 0.004, "leads_s": {"left": 0.30, "right": 0.10}},   # in the band's 1 %
+        {"cost_rel_best": 0.02, "leads_s": {"left": 0.90, "right": 0.90}}]}   # outside it
+    out = _with_not_carried(near, record)
+    assert out["not_carried"] == record["not_carried"][:1]
+    assert out["lead_range_with_not_carried_s"] == {"left": [0.13, 0.30], "right": [0.10, 0.20]}
+
+
 # --- on a cheap problem -----------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def searched():

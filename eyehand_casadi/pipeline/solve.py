@@ -98,7 +98,22 @@ def summarise(s: RunSettings, problem: EyeHandProblem, plan: Plan, info: BuildIn
         summary[key] = metrics.get(key)
     if plan.search is not None:
         summary["near_optimal"] = near_optimal(problem, plan.search)
+        if "discretisation" in plan.extra:
+            summary["near_optimal"].update(_with_not_carried(summary["near_optimal"], plan.extra["discretisation"]))
     return summary, metrics
+
+
+def _with_not_carried(near: dict, record: dict) -> dict:
+    """The band's plans that the refinement did not carry to the finest level (within the band's
+    window of their own level's best), and each gate's lead range over them and the finest level's
+    plans: the near-optimal band's leads, each plan at the finest level it was solved at."""
+    dropped = [p for p in record["not_carried"] if p["cost_rel_best"] <= near["within"]]
+    lead_range = {}
+    for g in ("left", "right"):
+        vals = [p["gaze_lead_s"][g] for p in near["plans"]] + [p["leads_s"][g] for p in dropped]
+        vals = [v for v in vals if v is not None]
+        lead_range[g] = [min(vals), max(vals)] if vals else None
+    return {"not_carried": dropped, "lead_range_with_not_carried_s": lead_range}
 
 
 def write_figures(out_dir: Path, output: OutputSettings, arrays: dict, metrics: dict, result: SolverResult) -> list[str]:
