@@ -165,23 +165,26 @@ def test_finest_level_costs_what_a_direct_solve_at_that_step_costs(searched, ref
 def test_carry_rule_solves_only_the_plans_near_the_best_at_the_next_level(searched):
     """carry_within 0: after level 1 only its best plan is solved at level 2, the other is listed
     in `not_carried` with its level-1 numbers (more expensive than the best there); the record
-    counts the plans carried.  (Tolerances 1e-12: the rule cannot stop at level 1.)"""
+    counts the plans carried.  (Tolerances 1e-12: the rule cannot stop at level 1; band window 1:
+    both plans stay in the band.)  The full run on 2 worker processes, the cut one in this process:
+    the same solves give the same numbers on any number of workers."""
     cfg, problem, search, level_solver = searched
     plans = band_indices(problem, search, 1.0)
-    full = refine(problem, search, plans, RefineOptions(2, 1e-12, 1e-12, 1.0), level_solver, 1, echo=lambda m: None,
+    full = refine(problem, search, plans, RefineOptions(2, 1e-12, 1e-12, 1.0), level_solver, 2, echo=lambda m: None,
                   within=1.0)
     cut = refine(problem, search, plans, RefineOptions(2, 1e-12, 1e-12, 0.0), level_solver, 1, echo=lambda m: None,
                  within=1.0)
     lv_full, lv_cut = full.record.levels, cut.record.levels
     assert [lv.plans for lv in lv_full] == [2, 2, 2] and [lv.carried for lv in lv_full] == [2, 2, None]
     assert [lv.plans for lv in lv_cut] == [2, 2, 1] and [lv.carried for lv in lv_cut] == [2, 1, None]
-    assert lv_cut[1].cost == pytest.approx(lv_full[1].cost, rel=1e-12)  # level 1 is the same solve
+    assert lv_cut[1].cost == lv_full[1].cost and lv_cut[1].leads_s == lv_full[1].leads_s  # level 1: the same solves
     (dropped,) = cut.record.not_carried
     assert dropped["level"] == 1 and dropped["tau"] == pytest.approx(0.05) and dropped["cost_rel_best"] >= 0.0
     assert dropped["start"] != cut.search.start.name and len(cut.search.results) == 1
     # the plan carried is the level-1 best, solved at level 2 as the full run solved it
     i = next(k for k, s in enumerate(full.search.starts) if s.key == cut.search.start.key)
-    assert cut.search.result.cost == pytest.approx(full.search.results[i].cost, rel=1e-12)
+    assert cut.search.result.cost == full.search.results[i].cost
+    np.testing.assert_array_equal(cut.search.result.U, full.search.results[i].U)
 
 
 # --- the workflow -----------------------------------------------------------------------------------
