@@ -41,7 +41,8 @@ from eyehand_casadi.search.refine import band_indices, plan_numbers, refine, res
 
 
 # today's single-step search (main before issue 22's speed change): no refinement, and stage 3's pattern
-# steps down to one search step (the default now stops at 0.08 s: the refinement re-times the plans)
+# steps down to one search step (also the default's; stated so that a variant changing them is compared
+# with the same single-step search)
 SINGLE_STEPS = "search.refine_steps_s=[0.32, 0.16, 0.08, 0.04, 0.02]"
 
 

@@ -139,10 +139,10 @@ search:                      # the outer search for the task's optimum (README, 
     - [left, right]
     - [right, left]
   refine_plans: 2            # stage 3: the jump times of this many best plans (one per order and routes) are optimised
-  refine_steps_s: [0.32, 0.16, 0.08]  # stage 3: pattern-search steps of a jump time, coarse to fine. Was [..., 0.04, 0.02]:
-                             # steps of 1-2 search steps tune the step-quantised timing that the refinement (horizon.refine_levels)
-                             # re-optimises anyway; without them the whole default costs what the single-step search did
-                             # (docs/convergence.md). With refine_levels 0, add 0.04 and 0.02 for the single-step search of before
+  refine_steps_s: [0.32, 0.16, 0.08, 0.04]  # stage 3: pattern-search steps of a jump time, coarse to fine. Was [..., 0.02]: a step of
+                             # one search step tunes the step-quantised timing that the refinement (horizon.refine_levels) re-optimises;
+                             # without it the default scene's refined result is the same (docs/convergence.md); without 0.04 too,
+                             # scene 04's is 0.13 % dearer. With refine_levels 0, add 0.02 for the single-step search of before
   refine_max_solves: 48      # stage 3: at most this many local solves per plan refined
   init: null                 # a solution.npz (or .npz with controls [N, 6]) added as a start
   surrogate: false           # belief full: run the three stages on the scene with its correlations dropped (isotropic
