@@ -8,7 +8,8 @@ derivative floor; the whole search; DDP's scaling in N for each belief represent
                             [--full-iterations 10] [--full-codegen] [--measure-full-compile]
                             [--fresh-cache] [--cache-dir DIR] [--start best|INDEX] [--skip-nlp]
                             [--closed-loop-trials 1000] [--closed-loop-workers 2] [--replan-trials 100]
-                            [--replan-every 5] [--closed-loop-full-trials 100] [--skip-closed-loop]
+                            [--replan-every 15] [--closed-loop-full-trials 100] [--skip-closed-loop]
+                            [--closed-loop-from RUN_DIR]
     python scripts/bench.py --refine [--check-tau 0.0025] [--variant NAME SETS]   (scripts/bench_refine.py)
 
 What is measured (all wall times; medians over repeats, the samples are in the JSON):
@@ -49,6 +50,10 @@ What is measured (all wall times; medians over repeats, the samples are in the J
   wall time, solves, iterations and time per solve; --closed-loop-full-trials trials of the
   feedback loop in the full belief representation (the same controls rolled out in it, the
   gains on the mean), generated and numpy.
+* --closed-loop-from RUN_DIR: only the closed-loop section, the plan read from RUN_DIR/solution.npz
+  (e.g. `eyehand-solve --set horizon.refine_levels=0` at the config's N), no search; the feedback
+  rows run the config's `simulate.policy` (gate_feedback by default: the generated code of
+  `feedback`, other gains) in the config's `world`.
 * peak memory (max RSS) of this process and of its children (the search's workers).
 
 --quick (for CI): N = 20 at the config's tau (so the compiled code is shared with the tests),
@@ -95,7 +100,7 @@ TARGETS = {
     "full_per_iteration_s": ("<=", 1.0),        # belief full, N = 150 (from the scaling rows)
     "full_iteration_compile_s": ("<=", 60.0),   # --measure-full-compile
     "closed_loop_feedback_s": ("<=", 1.0),      # --closed-loop-trials (1000) x N steps, feedback policy
-    "closed_loop_replan_s": ("<=", 60.0),       # --replan-trials (100), replan every --replan-every (5) steps
+    "closed_loop_replan_s": ("<=", 60.0),       # --replan-trials (100), replan every --replan-every (15) steps
 }
 
 
@@ -373,20 +378,21 @@ def timed(fn, repeats: int) -> tuple[float, list, object]:
     return median(samples), samples, out
 
 
-def closed_loop_feedback(problem, codegen, plan, trials: int, workers: int, seed: int, repeats: int) -> dict:
-    """The feedback policy in generated code (workers threads and one) and in numpy, same worlds."""
-    worlds = sample_worlds(problem, trials, seed)
+def closed_loop_feedback(problem, codegen, plan, trials: int, workers: int, seed: int, repeats: int,
+                         policy: str = "feedback", world=None) -> dict:
+    """A feedback policy in generated code (workers threads and one) and in numpy, same worlds."""
+    worlds = sample_worlds(problem, trials, seed, world)
     steps = trials * problem.N
-    out = {"trials": trials, "N": problem.N, "workers": workers, "nx": problem.ocp.nx}
+    out = {"trials": trials, "N": problem.N, "workers": workers, "nx": problem.ocp.nx, "policy": policy}
     for name, w in (("generated", workers), ("generated_1", 1)):
         t0 = time.perf_counter()
         engine = TrialEngine(problem, codegen, workers=w)
         engine.prepare("feedback")
         out[f"{name}_build_s"] = time.perf_counter() - t0
-        out[f"{name}_s"], out[f"{name}_samples_s"], batch = timed(lambda: engine.run(plan, "feedback", worlds), repeats)
+        out[f"{name}_s"], out[f"{name}_samples_s"], batch = timed(lambda: engine.run(plan, policy, worlds), repeats)
         out[f"{name}_per_trial_step_us"] = 1e6 * out[f"{name}_s"] / steps
     out["numpy_s"], out["numpy_samples_s"], ref = timed(
-        lambda: reference_trials(problem, plan, "feedback", worlds), max(1, min(repeats, 3)))
+        lambda: reference_trials(problem, plan, policy, worlds), max(1, min(repeats, 3)))
     out["numpy_per_trial_step_us"] = 1e6 * out["numpy_s"] / steps
     out["numpy_over_generated"] = out["numpy_s"] / out["generated_s"]
     out["numpy_over_generated_1"] = out["numpy_s"] / out["generated_1_s"]
@@ -395,18 +401,18 @@ def closed_loop_feedback(problem, codegen, plan, trials: int, workers: int, seed
     return out
 
 
-def closed_loop(args, cfg: dict, problem, result) -> dict:
-    """The closed-loop section (module docstring): feedback, replan, the full belief."""
+def closed_loop(args, cfg: dict, problem, result, policy: str = "feedback", world=None) -> dict:
+    """The closed-loop section (module docstring): feedback (or `policy`), replan, the full belief."""
     codegen = codegen_options(cfg)
     plan = as_plan(result)
     seed, workers = cfg["seed"], args.closed_loop_workers
     out = {"feedback": closed_loop_feedback(problem, codegen, plan, args.closed_loop_trials, workers, seed,
-                                            args.repeats)}
+                                            args.repeats, policy, world)}
     fb = out["feedback"]
-    print(f"closed loop, feedback: {fb['trials']} trials x {fb['N']} steps: generated {fb['generated_s']:.3f} s "
+    print(f"closed loop, {policy}: {fb['trials']} trials x {fb['N']} steps: generated {fb['generated_s']:.3f} s "
           f"({workers} threads), {fb['generated_1_s']:.3f} s (1), numpy {fb['numpy_s']:.3f} s", flush=True)
     if args.replan_trials:
-        worlds = sample_worlds(problem, args.replan_trials, seed)
+        worlds = sample_worlds(problem, args.replan_trials, seed, world)
         factory = default_solver_factory(codegen, ddp_options(cfg))
         t0 = time.perf_counter()
         engine = TrialEngine(problem, codegen, workers=workers, solver_factory=factory)
@@ -457,9 +463,10 @@ def main(argv=None) -> int:
     ap.add_argument("--closed-loop-trials", type=int, default=1000)
     ap.add_argument("--closed-loop-workers", type=int, default=2)
     ap.add_argument("--replan-trials", type=int, default=100)
-    ap.add_argument("--replan-every", type=int, default=5)
+    ap.add_argument("--replan-every", type=int, default=15)
     ap.add_argument("--closed-loop-full-trials", type=int, default=100)
     ap.add_argument("--skip-closed-loop", action="store_true")
+    ap.add_argument("--closed-loop-from", default=None, metavar="RUN_DIR")
     ap.add_argument("--refine", action="store_true", help="only the whole default (search and refinement to "
                     "convergence) beside the single-step search, in one run: scripts/bench_refine.py")
     args, rest = ap.parse_known_args(argv)
@@ -492,6 +499,8 @@ def main(argv=None) -> int:
 
     # --- one-off costs ----------------------------------------------------------------------------
     cfg = make_cfg(args, extra)
+    if args.closed_loop_from:
+        return closed_loop_only(args, cfg, report)
     if args.quick:
         cfg["nlp"]["max_iter"] = 100
     cfg["solver"]["verbose"] = 0
@@ -626,6 +635,27 @@ def main(argv=None) -> int:
     return 0
 
 
+def closed_loop_only(args, cfg: dict, report: dict) -> int:
+    """--closed-loop-from: the closed-loop section alone, the plan of RUN_DIR/solution.npz."""
+    from eyehand_casadi import runs
+
+    cfg["solver"]["verbose"] = 0
+    s = run_settings(cfg)
+    problem, _ = build(s, quiet)
+    plan = runs.read_plan(Path(args.closed_loop_from) / runs.SOLUTION, problem.N, problem.ocp.nx, problem.ocp.nu, True)
+    report["problem"] = {"belief": cfg["belief"], "N": problem.N, "tau": cfg["horizon"]["tau"], "nx": problem.ocp.nx}
+    report["closed_loop"] = closed_loop(args, cfg, problem, plan, s.simulate.policy, s.simulate.world)
+    cl = report["closed_loop"]
+    report["targets"] = {"closed_loop_feedback_s": {"value": cl["feedback"]["generated_s"], "target": "<= 1"},
+                         "closed_loop_replan_s": {"value": cl.get("replan", {}).get("wall_s"), "target": "<= 60"}}
+    report["machine"]["load_average_end"] = list(os.getloadavg())
+    print_closed_loop(cl, sys.stdout)
+    print(f"load average {report['machine']['load_average_start']} -> {report['machine']['load_average_end']}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(_jsonable(report), indent=1, allow_nan=False))
+    return 0
+
+
 def _jsonable(o):
     if isinstance(o, dict):
         return {str(k): _jsonable(v) for k, v in o.items()}
@@ -641,7 +671,7 @@ def _jsonable(o):
 
 
 def print_closed_loop(cl: dict, f):
-    print("closed loop (feedback policy; engine built beforehand):")
+    print(f"closed loop ({cl['feedback'].get('policy', 'feedback')} policy; engine built beforehand):")
     print(f"{'belief':>10} {'trials':>6} {'N':>4} {'generated [s]':>14} {'1 thread [s]':>13} {'numpy [s]':>10} "
           f"{'us/step':>8} {'numpy/gen':>10} {'numpy/1 thr':>11} {'max diff':>9} {'build [s]':>10}")
     for name, fb in (("isotropic" if cl["feedback"]["nx"] == 24 else "plan", cl["feedback"]), ("full", cl.get("full"))):

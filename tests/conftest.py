@@ -51,6 +51,7 @@ def pytest_configure(config):
 # dominate the suite's time, measured with `pytest --durations=80` (docs/development.md), each a
 # module or a test (all its parameters).  A test may also carry @pytest.mark.slow itself.
 SLOW = (
+    "test_closed_loop_agent.py::test_the_default_policy_succeeds_more_often_than_mean_feedback",  # 4 x 200 trials, N 40
     "test_fit.py::test_a_key_without_influence_is_called_not_determined",  # eyehand-fit end to end at N 40
     "test_fit.py::test_recovery_of_the_obstacle_weight_at_N40",             # and with 32 closed-loop trials
     "test_behaviour.py",            # the model's behaviour: searches at N = 75, one per regime

@@ -1,7 +1,9 @@
 """The closed-loop agent of issue 21 at cheap settings (N 40, tau 0.075 s: 3 s), seeded 200-trial
-sets of experiment-shaped (rigid, still) worlds: feedback on the mean never worse than open loop,
-the belief-space agent better than certainty equivalence (McNemar), and the E_b[W] filter
-consistent (NEES) where the W(mean) filter is not.  Measured figures: docs/results/closed-loop.md."""
+sets of experiment-shaped (rigid, still) worlds: the default policy and feedback on the mean never
+worse than open loop, the belief-space agent better than certainty equivalence (McNemar), the
+default policy better than mean feedback, the E_b[W] filter consistent (NEES) where the W(mean)
+filter is not, and a replan's first step from the trial's belief no longer raising the cost.
+Measured figures: docs/results/closed-loop.md."""
 from __future__ import annotations
 
 import numpy as np
@@ -15,6 +17,9 @@ from eyehand_casadi.search import build_starts
 from eyehand_casadi.simulation import as_plan, sample_worlds
 from eyehand_casadi.simulation.engine import TrialEngine
 from eyehand_casadi.simulation.outcomes import evaluate_trials, paired_comparison
+from eyehand_casadi.simulation.plans import TrialPlan, checked_plan
+from eyehand_casadi.simulation.replan import Replanner, default_solver_factory
+from eyehand_casadi.solvers.ddp import DDPSolver
 
 TRIALS = 200
 RIGID = {"model": "rigid", "drift": False}
@@ -46,25 +51,84 @@ def mean_setup(cache_dir):
     return cheap_plan(cache_dir, "mean")
 
 
-def test_mean_feedback_is_never_worse_than_open_loop_in_rigid_worlds(mean_setup, cache_dir):
-    """Measured with the search's plan: success 0.170 with mean feedback against 0.015 open loop."""
+@pytest.mark.parametrize("policy", ["default", "mean_feedback"])
+def test_feedback_policy_is_never_worse_than_open_loop_in_rigid_worlds(mean_setup, cache_dir, policy):
+    """Measured with the search's plan: success 0.405 with the default (gate_feedback) and 0.170
+    with mean feedback, against 0.015 open loop."""
     cfg, problem, plan = mean_setup
-    fail = {policy: run(cfg, problem, plan, policy, cache_dir)[0] for policy in ("open_loop", "mean_feedback")}
-    paired = paired_comparison(fail["mean_feedback"], fail["open_loop"])
-    assert fail["mean_feedback"].mean() <= fail["open_loop"].mean(), paired
+    policy = cfg["simulate"]["policy"] if policy == "default" else policy
+    fail = {p: run(cfg, problem, plan, p, cache_dir)[0] for p in ("open_loop", policy)}
+    paired = paired_comparison(fail[policy], fail["open_loop"])
+    assert fail[policy].mean() <= fail["open_loop"].mean(), paired
     assert paired["mcnemar"]["p_two_sided"] < 0.01, paired  # and better, not only no worse
 
 
 def test_belief_space_agent_beats_certainty_equivalence_in_rigid_worlds(mean_setup, cache_dir):
-    """The default policy (mean feedback) in the experiment's worlds: the belief-space plan fails
-    less often than the certainty-equivalent plan in the same worlds (McNemar exact p < 0.01;
-    measured: success 0.170 against 0.005, p 2e-9, with the search's plans)."""
+    """The default policy in the experiment's worlds: the belief-space plan fails less often than
+    the certainty-equivalent plan in the same worlds (McNemar exact p < 0.01; measured with the
+    search's plans: success 0.405 against 0.030, p 7e-20)."""
     cfg, problem, plan = mean_setup
+    policy = cfg["simulate"]["policy"]
     cfg_ce, problem_ce, plan_ce = cheap_plan(cache_dir, "mean", certainty_equivalent=True)
-    belief, _ = run(cfg, problem, plan, "mean_feedback", cache_dir)
-    ce, _ = run(cfg_ce, problem_ce, plan_ce, "mean_feedback", cache_dir)
+    belief, _ = run(cfg, problem, plan, policy, cache_dir)
+    ce, _ = run(cfg_ce, problem_ce, plan_ce, policy, cache_dir)
     paired = paired_comparison(belief, ce)
     assert paired["difference"] < 0 and paired["mcnemar"]["p_two_sided"] < 0.01, paired
+
+
+def test_the_default_policy_succeeds_more_often_than_mean_feedback(mean_setup, cache_dir):
+    """The success claim at cheap settings: the default policy (gate_feedback: each hand's
+    reference moved with its gate's estimated centre) succeeds more often than mean feedback in
+    the same 200 rigid worlds, McNemar p < 0.01, with both filters (measured with the search's
+    plans: W(mean) 0.405 against 0.170, E_b[W] 0.510 against 0.260)."""
+    for cfg, problem, plan in (mean_setup, cheap_plan(cache_dir, "expected")):
+        policy = cfg["simulate"]["policy"]
+        assert policy == "gate_feedback"
+        fail = {p: run(cfg, problem, plan, p, cache_dir)[0] for p in (policy, "mean_feedback")}
+        paired = paired_comparison(fail[policy], fail["mean_feedback"])
+        assert paired["difference"] < 0 and paired["mcnemar"]["p_two_sided"] < 0.01, paired
+
+
+class RecordingSolver:
+    """A DDPSolver that keeps each solve's (U0, X0, result)."""
+
+    def __init__(self, ocp, codegen):
+        self.inner = DDPSolver(ocp, codegen=codegen, log=lambda m: None)
+        self.problem, self.engine, self.solves = self.inner.problem, self.inner.engine, []
+
+    def solve(self, U0, X0=None):
+        res = self.inner.solve(U0, X0)
+        self.solves.append((U0, X0, res))
+        return res
+
+
+def test_a_replan_starts_from_a_feasible_rollout_and_its_first_step_does_not_raise_the_cost(mean_setup, cache_dir):
+    """Issue 10's note: handed the shifted plan (U0, X0) itself, DDP's first step from a trial's
+    belief b != X0[0] was a tracking step accepted at the first finite alpha, whatever its cost
+    (0.61 -> 3.65; measured at N 40 in 40 rigid worlds: the first step raised the cost in 89% of
+    the re-solves).  The re-solve starts instead from the rollout from b of the policy the trial
+    executes: the start is a trajectory from b, each accepted step lowers the cost, and the new
+    plan costs no more (in the re-solved problem) than carrying on with the old policy."""
+    cfg, problem, plan = mean_setup
+    codegen = CodegenOptions(cache_dir=str(cache_dir))
+    worlds = sample_worlds(problem, 6, seed=3, world=RIGID)
+    batch = TrialEngine(problem, codegen).run(plan, "gate_feedback", worlds)
+    solvers = []
+    replanner = Replanner(problem, lambda ocp: solvers.append(RecordingSolver(ocp, codegen)) or solvers[-1])
+    executing = checked_plan(problem, plan, "replan")
+    t0 = 8
+    old = TrialPlan(executing.U[t0:], executing.X[t0:], executing.K[t0:])
+    for b in batch.beliefs[:, t0]:
+        assert np.max(np.abs(b - old.X[0])) > 1e-3  # a belief the plan did not expect
+        new, stats = replanner.solve(b, old.U, old.X, old)
+        U0, X0, res = solvers[0].solves[-1]
+        X_start, J_start = solvers[0].problem.rollout(U0)
+        assert X0 is None or np.allclose(X0, X_start)  # a feasible start, from b
+        assert np.array_equal(X_start[0], b)
+        history = np.asarray(res.cost_history)
+        assert history[0] == pytest.approx(J_start, rel=1e-9)
+        assert np.all(np.diff(history) <= 1e-12 * np.abs(history[:-1])), history[:4]
+        assert stats["status"] != "failed" and np.array_equal(new.X[0], b)
 
 
 @pytest.mark.slow
@@ -80,3 +144,21 @@ def test_the_expected_noise_filter_is_consistent_and_the_mean_one_is_not(mean_se
     cfg, problem, plan = mean_setup
     _, nees = run(cfg, problem, plan, "mean_feedback", cache_dir)
     assert nees.mean() / 14 > 1.5, nees.mean()
+
+
+def test_replanned_trials_do_not_depend_on_which_trials_ran_before(mean_setup, cache_dir):
+    """Issue 21: 1 of 200 replanned trials differed across processes after a line_search_failed
+    re-solve.  A trial's re-solves must not depend on the solves its (reused) solvers ran before:
+    four rigid worlds in one engine equal each world run alone by a fresh engine, in reverse
+    order."""
+    cfg, problem, plan = mean_setup
+    codegen = CodegenOptions(cache_dir=str(cache_dir))
+    factory = default_solver_factory(codegen)
+    worlds = sample_worlds(problem, 4, seed=5, world=RIGID)
+    together = TrialEngine(problem, codegen, solver_factory=factory).run(plan, "replan", worlds, replan_every=8)
+    assert together.info["replan_solves"] == 4 * 4
+    for i in reversed(range(4)):
+        alone = TrialEngine(problem, codegen, solver_factory=factory).run(plan, "replan", worlds.subset(slice(i, i + 1)),
+                                                                         replan_every=8)
+        for name in ("true_states", "beliefs", "controls"):
+            assert np.array_equal(getattr(alone, name)[0], getattr(together, name)[i]), (i, name)

@@ -33,7 +33,7 @@ def params():
         base, tau=0.05, sigma_h=0.003, sigma_c=0.0007, sigma_o=6e-4, delay_amplitude=9e-4, mu=0.15, l_k=0.03,
         eta=0.035, l_d=0.005, distance_eps=1e-4, sigma_p=2e-4, proprioceptive_cap="fusion", action_weight=1.3,
         eye_action_weight=0.02, obstacle_weight=0.07, obstacle_variance=3e-5, obstacle_substeps=3,
-        target_weight=900.0, latency_speed=0.4, latency_rate=35.0, alpha_k=800.0, norm_eps=2e-3, gate_weight=0.8,
+        target_weight=900.0, gate_margin=0.0, latency_speed=0.4, latency_rate=35.0, alpha_k=800.0, norm_eps=2e-3, gate_weight=0.8,
     )
 
 

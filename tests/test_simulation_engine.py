@@ -56,7 +56,7 @@ def assert_close(a, b, tol=1e-10):
 # ------------------------------------------------------------------------------------------------
 # Without noise every policy is the plan
 # ------------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("policy", ["open_loop", "feedback"])
+@pytest.mark.parametrize("policy", ["open_loop", "feedback", "gate_feedback"])
 def test_without_noise_the_trials_reproduce_the_plan(setup, policy):
     problem, codegen, _, plan = setup
     worlds = zero_noise_worlds(problem, 3)
@@ -260,7 +260,7 @@ def test_replan_without_noise_reproduces_the_plan_and_with_noise_does_not_depend
     for name in ("true_states", "beliefs", "controls", "nees"):
         assert np.array_equal(getattr(one, name), getattr(two, name)), name
     assert one.info["replan_solves"] == two.info["replan_solves"] == 4 * 4
-    feedback = engine.run(plan, "feedback", worlds)
+    feedback = engine.run(plan, "gate_feedback", worlds)  # replan's policy between re-solves
     assert np.array_equal(feedback.controls[:, :15], one.controls[:, :15])  # the first segment: the plan's policy
     assert np.max(np.abs(feedback.controls[:, 15:] - one.controls[:, 15:])) > 1e-6  # then the new plans'
     never = engine.run(plan, "replan", worlds, replan_every=problem.N)  # no replan within the horizon

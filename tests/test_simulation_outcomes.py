@@ -252,6 +252,9 @@ def test_figures_draw_what_they_are_given(tmp_path, default_cfg):
     paths, info = plot_figure2([panel, panel], HALF, tmp_path / "figure2.png")
     assert info["panels"] == [{"bands": 2, "ellipses": 1, "trials": 3}] * 2  # the left gate has < 3 fixations
     assert (tmp_path / "figure2.png").stat().st_size > 0
+    leads = {"left": np.array([0.1, np.nan, 0.3]), "right": np.array([0.2, 0.25, 0.15])}
+    paths, info = plot_figure2([dict(panel, leads=leads), panel], HALF, tmp_path / "figure2-leads.png")
+    assert info["leads"] == 5 and info["panels"][0]["trials"] == 3  # the NaN lead is not drawn
     agg = oc.aggregate(oc.TrialOutcomes(collision=np.zeros(3, bool), collision_s=np.full(3, np.nan),
                                         gates_passed=np.ones((3, 2), bool), gate_crossing_s=np.zeros((3, 2)),
                                         terminal_error=np.zeros((3, 2)), cost=np.ones(3), lead_s=np.zeros((3, 2)),

@@ -24,6 +24,7 @@ MIN_CLUSTER_FRACTION = 0.05  # ... and at least this fraction of the trials (a s
 CLUSTER_SDS = 2.0  # the paper's fixation ellipses span two SD
 MIN_ELLIPSE = 0.015  # smallest drawn ellipse axis: the initial fixation is the same point in every trial
 BAND_SDS = 1.0  # the paper's hand bands span one SD
+PAPER_LEAD_S = 0.2  # section 5: gaze leaves each obstacle pair about 200 ms before the hand reaches it
 
 
 def hand_band(paths: np.ndarray, sds: float = BAND_SDS) -> tuple[np.ndarray, np.ndarray]:
@@ -111,16 +112,48 @@ def plot_figure2(panels: list[dict], half_width: float, path="figure2", formats=
     position, each hand's trial-mean path with its one-SD band (the SD across trials along the
     path's normal), and per fixation label (left gate, right gate, target, start) with at least
     MIN_CLUSTER fixations and MIN_CLUSTER_FRACTION of the trials the two-SD ellipse of their positions.
-    info: panels [{bands, ellipses, trials}].
+    A panel may carry leads {gate name: (T,) s, NaN undefined} (the gaze leaves the gate this long
+    before its hand crosses): then a last panel draws each planner's leads per gate (median, 5-95%
+    range, every trial as a dot) against the paper's ~0.2 s.
+    info: panels [{bands, ellipses, trials}], leads (the number of leads drawn).
     """
-    fig = new_figure((5.5 * len(panels), 5.8))
+    with_leads = [p for p in panels if p.get("leads") is not None]
+    columns = len(panels) + (1 if with_leads else 0)
+    fig = new_figure((5.5 * columns, 5.8))
     info = []
     for i, panel in enumerate(panels):
-        ax = fig.add_subplot(1, len(panels), i + 1)
+        ax = fig.add_subplot(1, columns, i + 1)
         info.append(_draw_panel(ax, panel, half_width))
         if i == 0:
             ax.set_ylabel("y (scene widths)")
-    return save_figure(fig, path, formats), {"panels": info}
+    drawn = _draw_leads(fig.add_subplot(1, columns, columns), with_leads) if with_leads else 0
+    return save_figure(fig, path, formats), {"panels": info, "leads": drawn}
+
+
+def _draw_leads(ax, panels: list[dict]) -> int:
+    """Each panel's leads per gate: the trials as dots, the median and the 5-95% range; the
+    paper's ~0.2 s as a line.  Returns the number of leads drawn."""
+    drawn, rng = 0, np.random.default_rng(0)  # the dots' horizontal jitter only
+    names = sorted({g for p in panels for g in p["leads"]})
+    for j, panel in enumerate(panels):
+        for g, name in enumerate(names):
+            v = np.asarray(panel["leads"].get(name, []), float)
+            v = v[np.isfinite(v)]
+            x = g + (j - 0.5 * (len(panels) - 1)) * 0.3
+            if v.size:
+                ax.plot(x + rng.uniform(-0.06, 0.06, v.size), v, ".", ms=2, alpha=0.3, color=f"C{j}")
+                lo, med, hi = np.quantile(v, [0.05, 0.5, 0.95])
+                ax.errorbar([x], [med], yerr=[[med - lo], [hi - med]], fmt="o", color=f"C{j}", capsize=4,
+                            label=panel.get("lead_label", panel["title"].splitlines()[0]) if g == 0 else None)
+                drawn += v.size
+    ax.axhline(PAPER_LEAD_S, color="k", ls="--", lw=1, label="paper (~0.2 s)")
+    ax.axhline(0.0, color="0.6", lw=0.5)
+    ax.set_xticks(range(len(names)))
+    ax.set_xticklabels([f"{n} gate" for n in names])
+    ax.set_ylabel("lead: gaze leaves the gate before the hand crosses (s)")
+    ax.set_title("leads (median, 5-95%, each trial a dot)", fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    return drawn
 
 
 OUTCOME_ROWS = (("failure", "collision or miss"), ("collision", "collision"),

@@ -75,6 +75,8 @@ cost:
   target_weight: 1500.0      # w_T on E|hand - target|^2 at the end. Tuned (was 100; the residual is ~0 from ~10 on, sec. 4.1): the weight
                              # also prices the target's variance, i.e. how early the gaze must reach the target; at 100 it stayed on the
                              # second gate until its hand passed (lead 0.03 s), at 500-1500 it leaves 0.15-0.3 s before, as in the paper
+  gate_margin: 0.0           # the gate cost's segment keeps this far from each obstacle centre; 0: the centres (the segment
+                             # +-0.02 wide); scene.obstacle_size (0.012): the free gap the trials judge (docs/results/closed-loop.md)
 
 scene:
   hand1_start: [0.25, 0.05]  # left hand, bottom. Was [0.35, 0.05]: moved out so that each gate lies on its hand's straight path
@@ -150,10 +152,12 @@ search:                      # the outer search for the task's optimum (README, 
 
 simulate:                    # eyehand-simulate: the plan executed in sampled true worlds (README, Closed loop)
   trials: 1000               # trials per planner (belief space and certainty equivalent, in the same worlds and noise)
-  policy: mean_feedback      # open_loop: the planned controls replayed | feedback: DDP's local policy u = U + K (b - B) on the
-                             # EKF's belief | mean_feedback: the same on the mean only (covariance gains not applied; N 40, rigid
-                             # worlds: success 0.170 against feedback 0.115, open loop 0.015) | replan: re-solve from the belief
-                             # every replan_every steps (receding horizon)
+  policy: gate_feedback      # open_loop: the planned controls replayed | feedback: DDP's local policy u = U + K (b - B) on the
+                             # EKF's belief | mean_feedback: the same on the mean only (covariance gains not applied) |
+                             # gate_feedback: mean feedback with each hand's reference moved with its gate's (then the target's)
+                             # estimated displacement (N 40, rigid worlds, 200 trials: success 0.405 against mean_feedback 0.170,
+                             # feedback 0.115, open loop 0.015) | replan: re-solve from the belief every replan_every steps
+                             # (receding horizon), gate_feedback between re-solves
   replan_every: 15           # replan: steps between two re-solves (>= 1); 15 = 0.3 s at tau 0.02. Every 5 (0.1 s) the re-solved
                              # belief plans went around a gate in 43 of 100 trials and the benefit over certainty equivalence
                              # vanished; every 15 or 30 it holds (README, Closed loop)

@@ -133,7 +133,9 @@ def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_
     the total is w_gate times the probability, under the belief, that the crossing happens outside
     the segment between the two obstacles: 0 for a hand passing between two well-seen obstacles,
     0.46 for one aimed between two unseen obstacles of the default prior, 1 for a hand going
-    around.  X and Y are jointly normal under the belief (variances s_1^2, s_2^2, covariance
+    around.  With `gate_margin` m > 0 the segment is the one between b1 + m e and b2 - m e (m =
+    scene.obstacle_size: the free gap between the squares that the trials' outcomes judge), i.e. X
+    and Y are e.(h - b1) - m and e.(b2 - h) - m.  X and Y are jointly normal under the belief (variances s_1^2, s_2^2, covariance
     e^T (Sigma_h2 + Sigma_1h - Sigma_12 - Sigma_hh) e, -e^T Sigma_hh e for the compact beliefs), so
     P(X >= 0, Y >= 0) is a bivariate normal orthant (`bivariate_normal_orthant`): each outcome is
     counted once.  (The sum Phi(-X/s_1) + Phi(-Y/s_2) of earlier versions counted an inverted gate,
@@ -164,7 +166,10 @@ def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_
             start, end = h0 + (j / m) * step, h0 + ((j + 1) / m) * step
             mass = normal_cdf(ca.dot(n, end - centre) / sn) - normal_cdf(ca.dot(n, start - centre) / sn)
             mid = 0.5 * (start + end)
-            outside = 1 - bivariate_normal_orthant(ca.dot(e, mid - b1) / s1, ca.dot(e, b2 - mid) / s2, rho)
+            x1, x2 = ca.dot(e, mid - b1), ca.dot(e, b2 - mid)
+            if p.gate_margin:  # the free gap between the squares (cost.gate_margin); 0: the centres, the code unchanged
+                x1, x2 = x1 - p.gate_margin, x2 - p.gate_margin
+            outside = 1 - bivariate_normal_orthant(x1 / s1, x2 / s2, rho)
             total = total + mass * outside
     return p.gate_weight * total
 

@@ -66,6 +66,7 @@ class ModelParameters:
     obstacle_substeps: int
     gate_weight: float  # expected cost of crossing a gate's line outside its obstacles
     target_weight: float
+    gate_margin: float  # distance from each obstacle centre the gate cost asks a crossing to keep (0: the centres)
 
     def action_weights(self) -> np.ndarray:
         """Diagonal of M in eq. 9: hands 1, eye 0.01 (paper), times the action weight."""

@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import config as config_mod
 from .. import runs
-from ..analysis.metrics import analyse
+from ..analysis.metrics import GATE_NAMES, analyse
 from ..errors import ConfigError
 from ..problem import EyeHandProblem
 from ..simulation.outcomes import compare_planners
@@ -90,7 +90,8 @@ def plan_policy(s: RunSettings, which: str, from_dir: Path | None, echo=log, war
 def simulate_figures(out_dir: Path, s: RunSettings, batches: dict, outcomes: dict, report: dict,
                      planned_means: dict) -> list[str]:
     """figure2.png (the model's figure 2, one panel per planner: the successful trials, the nominal
-    plan `planned_means[which]` (N+1, 17) overlaid) and outcomes.png."""
+    plan `planned_means[which]` (N+1, 17) overlaid; and a panel of the leads of all trials against
+    the paper's ~0.2 s) and outcomes.png."""
     from ..analysis.trial_plots import plot_figure2, plot_outcomes
 
     formats = s.output.formats
@@ -106,7 +107,9 @@ def simulate_figures(out_dir: Path, s: RunSettings, batches: dict, outcomes: dic
                                 f"of {agg['trials']} trials drawn (failed left out)\n"
                                 f"success {agg['success']['p']:.3f}, collision {agg['collision']['p']:.3f}",
                        "states": batch.true_states[ok], "fixation_xy": rows["x_fixation_xy"][kept],
-                       "fixation_label": rows["x_fixation_label"][kept], "plan": planned_means[which]})
+                       "fixation_label": rows["x_fixation_label"][kept], "plan": planned_means[which],
+                       "leads": {name: outcomes[which].lead_s[:, g] for g, name in enumerate(GATE_NAMES)},
+                       "lead_label": f"{which.replace('_', ' ')} (all {agg['trials']} trials)"})
     written, _ = plot_figure2(panels, s.obstacle_size, out_dir / "figure2.png", formats=formats)
     more, _ = plot_outcomes(report["planners"], report["paired"], out_dir / "outcomes.png", formats=formats)
     return written + more

@@ -17,9 +17,15 @@ Policies:
   K_mean (s - S): the covariance gains act on P - P_plan, which the trials' P departs from for
   reasons the mean does not share (with W(mean) the nominal variances are ~10x too small), and
   pushed both hands outward at the gates (issue 21);
+- `gate_feedback` (the default): `mean_feedback` with each hand's reference moved with its gate's
+  estimated centre (then the target's): u = U + G (s - S), G = `plans.gate_feedback_gains` (the
+  gate costs depend on the hand relative to its gate, so the plan's path moved with the believed
+  gate keeps them; DDP's tangent gains on the obstacle means do not carry a hand to a gate moved
+  by the prior's 0.03);
 - `replan`: every `replan_every` steps, re-solve from the current belief over the remaining
-  horizon (the task ends at the fixed time N tau), warm-started by the shifted plan (its controls
-  and beliefs); between replans the feedback policy of the newest plan.  The solves are a Python
+  horizon (the task ends at the fixed time N tau), warm-started by the rollout from that belief of
+  the policy being executed (`replan.policy_rollout`: a feasible start, so DDP's first step cannot
+  raise the cost); between replans the `gate_feedback` policy of the newest plan.  The solves are a Python
   loop (one per trial and replan), the segments between them generated code; trials are split
   over `workers` forked processes.
 

@@ -105,7 +105,64 @@ def checked_plan(problem: EyeHandProblem, plan, policy: str) -> TrialPlan:
         K = plan.K.copy()
         K[:, :, layout.NX_MEAN:] = 0.0
         return TrialPlan(plan.U, plan.X, K)
+    if policy in ("gate_feedback", "replan"):  # replan: between re-solves the newest plan's gate_feedback
+        return TrialPlan(plan.U, plan.X, gate_feedback_gains(plan.X, plan.K, problem.params.eta))
     return plan
+
+
+HAND_ROWS = slice(0, 4)  # the hands' controls (hand1_dx, hand1_dy, hand2_dx, hand2_dy)
+GAZE_ROWS = slice(4, 6)  # the gaze's (gaze_dx, gaze_dy)
+
+
+def plan_crossing_step(X: np.ndarray, hand: int, gate_pair: tuple[int, int]) -> int:
+    """The first step k at which the hand of a belief trajectory X (n+1, nx) is on the other side of
+    its gate's line (through the two believed obstacle centres) than at step k - 1; 0 when it does
+    not cross within X (a plan's tail after the crossing)."""
+    ia, ib = gate_pair
+    along = X[:, ib:ib + 2] - X[:, ia:ia + 2]
+    normal = np.stack([-along[:, 1], along[:, 0]], axis=1)
+    side = np.sign(np.sum((X[:, hand:hand + 2] - 0.5 * (X[:, ia:ia + 2] + X[:, ib:ib + 2])) * normal, axis=1))
+    changes = np.nonzero(side[:-1] * side[1:] < 0)[0]
+    return int(changes[0]) + 1 if changes.size else 0
+
+
+def gate_feedback_gains(X: np.ndarray, K: np.ndarray, fovea_radius: float) -> np.ndarray:
+    """The gains (n, 6, nx) of `gate_feedback` about a plan's beliefs X (n+1, nx) and DDP gains K.
+
+    The costs of eq. 9 that involve a gate (the obstacle density, the gate cost) depend on a hand's
+    position relative to that gate's obstacles, the terminal cost on the hand relative to the
+    target; so when the believed gate lies d from where the plan believed it, the plan's hand path
+    moved by d has the plan's gate costs.  The policy tracks that moved path with the plan's own
+    hand gains: u = U + K_mean (s - S) with hand h's deviation taken from S_h + w_k d_k + r_k e_k
+    instead of S_h, d_k = (estimated gate centre of s) - (of S_k), e_k the target's estimated
+    displacement, w_k = 1 - r_k, r_k = 0 until the plan's crossing k_c and rising linearly to 1
+    at the end (the hand goes from its gate to the target).  Linear in s: on the hands' rows the
+    obstacle columns become -w_k K_h / 2 each, the target's -r_k K_h (K_h: the hand's columns),
+    replacing DDP's tangent gains there, which respond to the obstacle means about the nominal
+    belief only (measured: they do not carry a hand to a gate moved by the prior's 0.03 and move
+    the hands at 2-5 scene widths/s; docs/results/closed-loop.md).  Likewise the gaze: eq. 6's
+    noise depends on the gaze's distance to each element, so while the plan's gaze (at the next
+    step) lies within `fovea_radius` (eta) of a gate's centre, its reference moves with that gate
+    (the gaze's obstacle columns -K_g / 2 each, K_g its own columns); at other steps the gaze's
+    rows keep K_mean.  The covariance gains are zero (as `mean_feedback`)."""
+    G = np.array(K, float)
+    G[:, :, layout.NX_MEAN:] = 0.0
+    n = G.shape[0]
+    hand_gains = {hand: G[:, HAND_ROWS, hand:hand + 2].copy() for _, hand, _ in layout.GATES}
+    G[:, HAND_ROWS, layout.TARGET:layout.TARGET + 2] = 0.0
+    for _, hand, pair in layout.GATES:
+        G[:, HAND_ROWS, pair[0]:pair[0] + 2] = 0.0
+        G[:, HAND_ROWS, pair[1]:pair[1] + 2] = 0.0
+    _gaze_follows_fixated_gates(G, X, fovea_radius)
+    k = np.arange(n)
+    for _, hand, pair in layout.GATES:
+        kc = plan_crossing_step(X, hand, pair)
+        r = np.clip((k - kc) / max(n - kc, 1), 0.0, 1.0)[:, None, None]
+        Kh = hand_gains[hand]
+        for i in pair:
+            G[:, HAND_ROWS, i:i + 2] -= 0.5 * (1.0 - r) * Kh
+        G[:, HAND_ROWS, layout.TARGET:layout.TARGET + 2] -= r * Kh
+    return G
 
 
 def _check_int(name: str, value, lo: int = 1, allow_none: bool = False):
@@ -125,3 +182,14 @@ def _check_worlds(problem: EyeHandProblem, worlds: TrialWorlds):
     for name, shape in want.items():
         if getattr(worlds, name).shape != shape:
             raise ValueError(f"worlds.{name}: expected shape {shape} (N = {N}), got {getattr(worlds, name).shape}")
+
+
+def _gaze_follows_fixated_gates(G: np.ndarray, X: np.ndarray, fovea_radius: float) -> None:
+    """In place: at the steps whose next planned gaze lies within fovea_radius of a gate's centre,
+    the gaze's obstacle columns of that gate become -K_g / 2 each (`gate_feedback_gains`)."""
+    gaze_gains = G[:, GAZE_ROWS, layout.GAZE:layout.GAZE + 2].copy()
+    for _, _, pair in layout.GATES:
+        centre = 0.5 * (X[1:, pair[0]:pair[0] + 2] + X[1:, pair[1]:pair[1] + 2])
+        fixating = (np.linalg.norm(X[1:, layout.GAZE:layout.GAZE + 2] - centre, axis=1) < fovea_radius)[:, None, None]
+        for i in pair:
+            G[:, GAZE_ROWS, i:i + 2] = np.where(fixating, -0.5 * gaze_gains, G[:, GAZE_ROWS, i:i + 2])

@@ -10,7 +10,8 @@ from ..ocp import OptimalControlProblem, batched_functions
 from ..problem import EyeHandProblem
 from ..solvers.common import DDPOptions
 from ..solvers.ddp import DDPSolver
-from .plans import TrialPlan
+from ..solvers.rollout import forward_pass
+from .plans import TrialPlan, gate_feedback_gains
 from .worlds import TrialWorlds
 
 
@@ -60,21 +61,25 @@ class Replanner:
         return self._solvers[N_remaining]
 
     def solve(self, b: np.ndarray, U0: np.ndarray, X0: np.ndarray, old: TrialPlan) -> tuple[TrialPlan, dict]:
-        """The new plan from belief b, warm-started by (U0, X0), and {status, iterations, solve_time_s};
-        the old (shifted) plan if the solve gives no finite plan (status "failed").  Gains: zero if
-        the solver has none.
+        """The new plan from belief b, warm-started by the policy the trial is executing, and
+        {status, iterations, solve_time_s}; the old (shifted) plan if the solve gives no finite plan
+        (status "failed").  The new plan's gains are `gate_feedback_gains` of DDP's (the policy
+        between re-solves); zero if the solver has none.
 
-        From b != X0[0] DDP's first forward pass tracks X0 with the plan's gains, and that first step
-        can raise the cost (issue 10's note: 0.61 -> 3.65, lambda to 1e7) before the solve
-        converges.  The open-loop rollout of U0 from b instead (a feasible start) was measured and
-        is worse: N 40, replan every 8, 80 independent worlds: belief-space failure 0.8875 against
-        0.750 with this warm start (CE 0.925 / 0.913; McNemar p 0.51 against 0.001;
-        docs/results/closed-loop.md), so X0 stays."""
+        The warm start is the rollout from b of the old plan's policy, u = U0 + K_old (x - X0)
+        (`policy_rollout`): feasible by construction, so DDP's first step is a line search from a
+        trajectory it can compare with.  Handing DDP (U0, X0) itself, an infeasible start when b !=
+        X0[0], made its first forward pass a tracking step accepted at the first finite alpha,
+        whatever its cost (issue 10's note: 0.61 -> 3.65, lambda to 1e7; N 40, 40 rigid worlds,
+        replan every 8: the first step raised the cost in 89% of the re-solves, up to 74x)."""
         solver = self.solver(U0.shape[0])
         solver.problem.x0 = np.array(b, float)
         failed = {"status": "failed", "iterations": 0, "solve_time_s": 0.0}
+        U_warm = policy_rollout(solver, U0, X0, old.K)
+        if U_warm is None:
+            return old, failed
         try:
-            res = solver.solve(U0, X0)
+            res = solver.solve(U_warm)
         except ValueError:  # an initial rollout that is not finite
             return old, failed
         gains = res.info.get("gains")
@@ -83,7 +88,22 @@ class Replanner:
         if not (np.all(np.isfinite(res.U)) and np.all(np.isfinite(res.X)) and np.all(np.isfinite(gains))):
             return old, dict(failed, iterations=res.iterations, solve_time_s=res.wall_time_s)
         stats = {"status": res.status, "iterations": int(res.iterations), "solve_time_s": float(res.wall_time_s)}
-        return TrialPlan(np.asarray(res.U), np.asarray(res.X), np.asarray(gains)), stats
+        X = np.asarray(res.X)
+        return TrialPlan(np.asarray(res.U), X, gate_feedback_gains(X, np.asarray(gains), self.problem.params.eta)), stats
+
+
+def policy_rollout(solver, U0: np.ndarray, X0: np.ndarray, K: np.ndarray | None) -> np.ndarray | None:
+    """The controls of the policy u_k = U0_k + K_k (x_k - X0_k) rolled out in the solver's problem
+    from its x0 (the nominal belief dynamics, eq. 2-5), or None if that rollout is not finite.
+    K None: U0 itself (open loop)."""
+    if K is None:
+        return np.array(U0, float)
+    engine = getattr(solver, "engine", None)
+    if engine is not None:
+        _, U, J = engine.rollout(X0, U0, np.zeros_like(U0), K, 0.0)
+    else:  # a solver without DDP's engine: the numpy closed-loop rollout of its problem
+        _, U, J = forward_pass(solver.problem, X0, U0, np.zeros_like(U0), K, 0.0)
+    return U if np.all(np.isfinite(U)) and np.isfinite(J) else None
 
 
 def _replan(problem: EyeHandProblem, plan: TrialPlan, worlds: TrialWorlds, runner, replanner: Replanner,
