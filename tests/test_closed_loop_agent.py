@@ -53,7 +53,7 @@ def mean_setup(cache_dir):
 
 @pytest.mark.parametrize("policy", ["default", "mean_feedback"])
 def test_feedback_policy_is_never_worse_than_open_loop_in_rigid_worlds(mean_setup, cache_dir, policy):
-    """Measured with the search's plan: success 0.405 with the default (gate_feedback) and 0.170
+    """Measured with the search's plan: success 0.500 with the default (gate_feedback) and 0.170
     with mean feedback, against 0.015 open loop."""
     cfg, problem, plan = mean_setup
     policy = cfg["simulate"]["policy"] if policy == "default" else policy
@@ -66,7 +66,7 @@ def test_feedback_policy_is_never_worse_than_open_loop_in_rigid_worlds(mean_setu
 def test_belief_space_agent_beats_certainty_equivalence_in_rigid_worlds(mean_setup, cache_dir):
     """The default policy in the experiment's worlds: the belief-space plan fails less often than
     the certainty-equivalent plan in the same worlds (McNemar exact p < 0.01; measured with the
-    search's plans: success 0.405 against 0.030, p 7e-20)."""
+    search's plans: success 0.500 against 0.030, 200 trials)."""
     cfg, problem, plan = mean_setup
     policy = cfg["simulate"]["policy"]
     cfg_ce, problem_ce, plan_ce = cheap_plan(cache_dir, "mean", certainty_equivalent=True)
@@ -80,7 +80,7 @@ def test_the_default_policy_succeeds_more_often_than_mean_feedback(mean_setup, c
     """The success claim at cheap settings: the default policy (gate_feedback: each hand's
     reference moved with its gate's estimated centre) succeeds more often than mean feedback in
     the same 200 rigid worlds, McNemar p < 0.01, with both filters (measured with the search's
-    plans: W(mean) 0.405 against 0.170, E_b[W] 0.510 against 0.260)."""
+    plans: W(mean) 0.500 against 0.170, E_b[W] 0.590 against 0.260)."""
     for cfg, problem, plan in (mean_setup, cheap_plan(cache_dir, "expected")):
         policy = cfg["simulate"]["policy"]
         assert policy == "gate_feedback"

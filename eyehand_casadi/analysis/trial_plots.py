@@ -150,7 +150,7 @@ def _draw_leads(ax, panels: list[dict]) -> int:
     ax.axhline(0.0, color="0.6", lw=0.5)
     ax.set_xticks(range(len(names)))
     ax.set_xticklabels([f"{n} gate" for n in names])
-    ax.set_ylabel("lead: gaze leaves the gate before the hand crosses (s)")
+    ax.set_ylabel("lead (s): the gaze leaves the gate before the hand crosses")
     ax.set_title("leads (median, 5-95%, each trial a dot)", fontsize=9)
     ax.legend(fontsize=7, loc="best")
     return drawn

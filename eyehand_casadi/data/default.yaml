@@ -154,10 +154,10 @@ simulate:                    # eyehand-simulate: the plan executed in sampled tr
   trials: 1000               # trials per planner (belief space and certainty equivalent, in the same worlds and noise)
   policy: gate_feedback      # open_loop: the planned controls replayed | feedback: DDP's local policy u = U + K (b - B) on the
                              # EKF's belief | mean_feedback: the same on the mean only (covariance gains not applied) |
-                             # gate_feedback: mean feedback with each hand's reference moved with its gate's (then the target's)
-                             # estimated displacement (N 40, rigid worlds, 200 trials: success 0.405 against mean_feedback 0.170,
-                             # feedback 0.115, open loop 0.015) | replan: re-solve from the belief every replan_every steps
-                             # (receding horizon), gate_feedback between re-solves
+                             # gate_feedback: mean feedback with each hand's reference (and the gaze's while it fixates a gate)
+                             # moved with its gate's estimated centre, then the target's (N 40, rigid worlds, 1000 trials: success
+                             # 0.456 against mean_feedback 0.179, open loop 0.015) | replan: re-solve from the belief every
+                             # replan_every steps (receding horizon), gate_feedback between re-solves (N 40: success 0.195)
   replan_every: 15           # replan: steps between two re-solves (>= 1); 15 = 0.3 s at tau 0.02. Every 5 (0.1 s) the re-solved
                              # belief plans went around a gate in 43 of 100 trials and the benefit over certainty equivalence
                              # vanished; every 15 or 30 it holds (README, Closed loop)
