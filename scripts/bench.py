@@ -58,7 +58,7 @@ What is measured (all wall times; medians over repeats, the samples are in the J
 
 --quick (for CI): N = 20 at the config's tau (so the compiled code is shared with the tests),
 one repeat, scaling over N = 10, 20 at fixed tau for the isotropic belief only, NLP max_iter 100,
-closed loop 40 trials, replan 2 trials, no full-belief trials.
+closed loop 40 trials, replan 2 trials every 5 steps, no full-belief trials.
 
 Prints a table and writes every figure to --json FILE.  The machine's load matters: the numbers
 are medians of repeats and the JSON records the load average.
@@ -493,6 +493,7 @@ def main(argv=None) -> int:
         args.scaling_beliefs = ["isotropic"]
         args.closed_loop_trials = 40
         args.replan_trials = 2
+        args.replan_every = 5  # N = 20: replans at steps 5, 10, 15
         args.closed_loop_full_trials = 0
     report: dict = {"settings": {k: v for k, v in vars(args).items()}, "machine": {
         "cpu_count": os.cpu_count(), "load_average_start": list(os.getloadavg())}, "source": source_state()}
