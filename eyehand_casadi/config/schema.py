@@ -98,7 +98,7 @@ SCHEMA: dict[str, Any] = {
         "obstacle_substeps": Field("int", lambda n: 1 <= n <= 16, "an integer from 1 to 16"),
         "gate_weight": WEIGHT,
         "target_weight": WEIGHT,
-        "gate_margin": Field("float", lambda v: 0.0 <= v < 0.5, "a distance from 0 to 0.5 (scene widths)"),
+        "gate_margin": Field("float", lambda v: 0.0 <= v < 1.0, "a distance >= 0 and below 1 (scene widths)"),
     },
     "scene": {
         "hand1_start": POINT,
