@@ -10,6 +10,7 @@ derivative floor; the whole search; DDP's scaling in N for each belief represent
                             [--closed-loop-trials 1000] [--closed-loop-workers 2] [--replan-trials 100]
                             [--replan-every 5] [--closed-loop-full-trials 100] [--skip-closed-loop]
     python scripts/bench.py --refine [--check-tau 0.0025] [--variant NAME SETS]   (scripts/bench_refine.py)
+    python scripts/bench.py --observation-noise [--N 150] [--iterations 10]   (scripts/bench_observation_noise.py)
 
 What is measured (all wall times; medians over repeats, the samples are in the JSON):
 
@@ -462,7 +463,13 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-closed-loop", action="store_true")
     ap.add_argument("--refine", action="store_true", help="only the whole default (search and refinement to "
                     "convergence) beside the single-step search, in one run: scripts/bench_refine.py")
+    ap.add_argument("--observation-noise", action="store_true", help="only the DDP iteration with E_b[W] "
+                    "(model.observation_noise: expected) against W(mean), in one run: scripts/bench_observation_noise.py")
     args, rest = ap.parse_known_args(argv)
+    if args.observation_noise:  # its own options (--N, --iterations, --repeats) pass through
+        from bench_observation_noise import main as observation_noise_main
+
+        return observation_noise_main((["--json", args.json] if args.json else []) + rest)
     if args.refine:  # its own options (--variant, --check-tau) pass through
         from bench_refine import main as refine_main
 

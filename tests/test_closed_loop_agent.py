@@ -71,7 +71,7 @@ def test_belief_space_agent_beats_certainty_equivalence_in_rigid_worlds(mean_set
 def test_the_expected_noise_filter_is_consistent_and_the_mean_one_is_not(mean_setup, cache_dir):
     """The NEES of 14 uncertain coordinates, averaged over 200 trials and the 41 steps, against its
     expectation 14 for a consistent filter.  Measured (search's plans): E_b[W] 13.3, W(mean) 27.4.
-    The claim is consistency to 10% (the quadrature's error at the prior's width and the process
+    The claim is consistency to 10% (E_b[W]'s approximation error (docs/model.md) and the process
     noise the still scene does not have make the E_b[W] filter a little conservative); the W(mean)
     filter is overconfident by a factor of ~2."""
     cfg, problem, plan = cheap_plan(cache_dir, "expected")

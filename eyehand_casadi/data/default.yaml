@@ -56,10 +56,10 @@ model:
                              # looking, so passing a gate needs the obstacles seen, not the hand (paper sec. 4.2: small sigma_p -> no pursuit)
   proprioceptive_cap: fusion # fusion: 1/(1/sigma_p + 1/vision), the smooth Bayes-optimal cap | none: vision only
   observation_noise: mean    # W of the belief update (planner and trials' EKF): mean: W at the belief's mean (the paper's EKF) |
-                             # expected: E_b[W], eq. 6-8 averaged over the belief by quadrature. expected is the consistent
-                             # filter (N 40, rigid worlds: NEES 13.3 against 27.4, success 0.26 against 0.17) but its DDP
-                             # iteration costs 15x at N 150 (the 2x target unmet) and the 12 scenes are not re-measured with it, so
-                             # the default stays the paper's (docs/results/closed-loop.md)
+                             # expected: E_b[W], eq. 6-8 averaged over the belief (a closed form, docs/model.md). expected is the
+                             # consistent filter (N 40, rigid worlds: NEES in band, success 0.245 against 0.17) but its DDP
+                             # iteration costs 8x W(mean)'s at N 150 (the 2x target unmet) and the 12 scenes are not re-measured
+                             # with it, so the default stays the paper's (docs/model.md)
 
 cost:
   action_weight: 1.0         # scale of a^T M a (eq. 9); the cost is the integral of velocity^T M velocity

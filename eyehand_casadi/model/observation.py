@@ -69,7 +69,81 @@ def observation_variances(s, p: ModelParameters):
 # ------------------------------------------------------------------------------------------------
 # E_b[W]: the observation noise averaged over the belief (model.observation_noise: expected)
 # ------------------------------------------------------------------------------------------------
-QUADRATURE_NODES = 8  # Gauss-Hermite nodes per dimension (docs/results/closed-loop.md: the accuracy table)
+# The algebraic sigmoid of eq. 6 as a mixture of normal CDFs, sigmoid(t) ~ sum_j a_j Phi(t / c_j):
+# the sigmoid is the CDF of a Student t with 2 degrees of freedom (scaled), an exact scale mixture of
+# normal CDFs; 4 terms fitted once (least squares of log(mixture / sigmoid) on t in [-8, 8], the
+# range eq. 6 takes for d >= 0 at eta = 7 l_d): largest relative error 0.81% there.
+PROBIT_WEIGHTS = (0.4475875612, 0.3816975919, 0.1363293274, 0.0343855195)
+PROBIT_SCALES = (0.5472830679, 1.1084804033, 2.3055026754, 6.5322555239)
+QUADRATURE_NODES = 8  # the reference rule's Gauss-Hermite nodes per dimension (tests, scripts/observation_noise_accuracy.py)
+
+
+def normal_cdf(x, erf):
+    """Phi(x) = (1 + erf(x / sqrt 2)) / 2; `erf` is ca.erf (symbolic) or a numpy one."""
+    return 0.5 * (1 + erf(x / np.sqrt(2.0)))
+
+
+def expected_fovea_sigmoid(nu, var, eta: float, l_d: float, erf=ca.erf, sqrt=ca.sqrt):
+    """E[sigmoid((d - eta) / l_d)], d = |x - gaze|, x ~ N(mean, var I_2), nu = |mean - gaze| (eq. 6
+    averaged over the belief), in closed form; written once for CasADi and numpy (`erf`, `sqrt`).
+
+    (d / sigma)^2 is non-central chi-square with 2 degrees of freedom and non-centrality nu^2 / var:
+    Sankaran's transform Y = (d^2 / D)^h, D = E d^2 = nu^2 + 2 var, is nearly normal, N(mu_Y, s_Y^2),
+    with h, mu_Y, s_Y in closed form (written here in var and nu so that var -> 0 is finite).  With the
+    sigmoid a mixture of Phi(t / c_j), each term is P(d > eta + c_j l_d Z), Z ~ N(0, 1): Y(r) is
+    linearised at r*_j, between eta (exact as var / (c_j l_d)^2 -> infinity, the fovea's edge
+    sharper than the belief) and the mean distance sqrt(nu^2 + var) (exact as var -> 0, where
+    it is eq. 6 at the mean up to the mixture's 0.81%), weighted by var and (c_j l_d)^2:
+        E ~ sum_j a_j Phi((mu_Y - Y(r*) - Y'(r*) (eta - r*)) / sqrt(s_Y^2 + Y'(r*)^2 (c_j l_d)^2)).
+    Why not quadrature: the fovea's edge (l_d = 0.005) is up to 6x narrower than the belief (std
+    0.03), where a Gauss-Hermite rule converges slowly (8 x 8 nodes, 32 evaluations: 10% off) and
+    its generated second derivatives cost 15x W(mean)'s DDP iteration; this form is 4 erfs.
+    Largest relative error against an adaptive quadrature of the exact (Rice) integral, |nu| in
+    [0, 0.12] (scripts/observation_noise_accuracy.py): 0.4% at std 0.001, 1.9% at 0.004, 2.8% at
+    0.006, 4.6% at 0.01 (the worst, the element near the gaze), 3.6% at 0.015, 0.8% at 0.03; the
+    error is an underestimate, largest at the fovea's centre."""
+    D = nu * nu + 2 * var
+    B = 2 * (nu * nu + var)
+    h = 1 - 2 * D * (3 * nu * nu + 2 * var) / (3 * B * B)
+    p = B * var / (D * D)
+    m = (h - 1) * (1 - 3 * h)
+    mu_Y = 1 + h * p * (h - 1 - 0.5 * (2 - h) * m * p)
+    var_Y = 2 * h * h * p * (1 + 0.5 * m * p)
+    mean_distance = sqrt(nu * nu + var)
+    total = 0
+    for a, c in zip(PROBIT_WEIGHTS, PROBIT_SCALES):
+        w = (c * l_d) ** 2
+        r = (eta * var + mean_distance * w) / (var + w)
+        Y = (r * r / D) ** h
+        slope = 2 * h * Y / r
+        total = total + a * normal_cdf((mu_Y - Y - slope * (eta - r)) / sqrt(var_Y + slope * slope * w), erf)
+    return total
+
+
+def expected_element_observation_variances(s, variances14, p: ModelParameters):
+    """E_b[v_*]: eq. 8's density of each element averaged over the belief's N(mean, sigma^2 I) of
+    its position (gaze and k are known): kd + sigma_o E_b[sigmoid] (`expected_fovea_sigmoid`, a
+    closed form), the hands' proprioceptive fusion applied to that expected vision.
+
+    Why: with z = x + e, e ~ N(0, W(x)), the observation noise's covariance given the belief is
+    E_b[W(x)], not W(mean); the linear-MMSE update (the EKF's form) uses it, and the filter is
+    then consistent where W changes 40x across the fovea's edge, which an element whose position
+    is uncertain by 6 l_d straddles (issue 21).  sigma^2 is the mean of the element's x and y
+    variances: exact for an isotropic element, which every belief here keeps (F, Q, W and the prior
+    are isotropic per element).  The fusion 1 / (1/sigma_p + 1/v) is concave in v, so fusing the
+    expected vision overstates E[fusion] (Jensen): measured against Monte Carlo, largest relative
+    error over the distance 1.9% at a hand's steady std 0.0017, 2.6% at 0.002, 5.7% at the prior's
+    0.003 (the first steps), largest just inside the fovea's edge; proprioception (sigma_p, 50x
+    below sigma_o) carries the hands wherever it matters, so no rule is spent on it."""
+    gaze = s[layout.GAZE:layout.GAZE + 2]
+    kd = saccadic_delay_variance(s[layout.K], p)
+    out = []
+    for e, (name, i) in enumerate(zip(layout.UNCERTAIN_ELEMENTS, layout.UNCERTAIN_STATE_INDEX)):
+        nu = smooth_norm(s[i:i + 2] - gaze, p.distance_eps)
+        var = 0.5 * (variances14[2 * e] + variances14[2 * e + 1])
+        g = p.sigma_o * expected_fovea_sigmoid(nu, var, p.eta, p.l_d)
+        out.append(_element_vision(name, kd, g, p))
+    return ca.vertcat(*out)
 
 
 def quadrature_rule(n: int = QUADRATURE_NODES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -85,22 +159,13 @@ def quadrature_rule(n: int = QUADRATURE_NODES) -> tuple[np.ndarray, np.ndarray, 
     return u1.ravel(), u2.ravel(), weights.ravel()
 
 
-def expected_element_observation_variances(s, variances14, p: ModelParameters, n: int = QUADRATURE_NODES):
-    """E_b[v_*]: eq. 8's density of each element averaged over the belief's N(mean, sigma^2 I) of
-    its position (gaze and k are known), by a 2-D Gauss-Hermite rule.
-
-    Why: with z = x + e, e ~ N(0, W(x)), the observation noise's covariance given the belief is
-    E_b[W(x)], not W(mean); the linear-MMSE update (the EKF's form) uses it, and the filter is
-    then consistent where W changes 40x across the fovea's edge, which an element whose position
-    is uncertain by 6 l_d straddles (issue 21).  In the frame of nu = mean - gaze, with u ~ N(0, I),
-    d^2 = (|nu| + sigma u1)^2 + (sigma u2)^2 (+ distance_eps^2), even in u2 (the folded rule).
-    sigma^2 is the mean of the element's x and y variances: exact for an isotropic element, which
-    every belief here keeps (F, Q, W and the prior are isotropic per element).  At sigma = 0 the
-    value is W(mean) exactly.  Largest relative error of the 8 x 8 rule (32 evaluations after the
-    fold) against an adaptive quadrature of the Rice integral over |nu| in [0, 0.12]: 0.15% at
-    sigma 0.002 (a hand), 1% at 0.006 (a fixated obstacle), 6% at 0.015, 10% at the prior's 0.03,
-    where the fovea's edge (width l_d) is far narrower than the belief; 12 x 12 is no better there
-    (10%) at 2.25x the cost."""
+def quadrature_element_observation_variances(s, variances14, p: ModelParameters, n: int = QUADRATURE_NODES):
+    """The reference E_b[v_*] by a 2-D Gauss-Hermite rule (the rule model.observation_noise:
+    expected used before the closed form; kept as the reference its tests and accuracy script
+    compare with): in the frame of nu = mean - gaze, u ~ N(0, I),
+    d^2 = (|nu| + sigma u1)^2 + (sigma u2)^2, even in u2 (the folded rule), eq. 8 at every node.
+    Largest relative error of the 8 x 8 rule (32 evaluations) against the exact integral: 0.15% at
+    sigma 0.002, 1% at 0.006, 6% at 0.015, 10% at 0.03."""
     u1, u2, wts = quadrature_rule(n)
     gaze = s[layout.GAZE:layout.GAZE + 2]
     kd = saccadic_delay_variance(s[layout.K], p)

@@ -2,7 +2,7 @@
 denominator (issue 10).
 
 The same equations as `engine.trial_step`, written again in numpy (vectorised over trials, a
-Python loop over steps) without CasADi:
+Python loop over steps) without CasADi (only its numeric erf, which numpy lacks):
 - true state: eq. 2 and 5 plus process noise R_Q xi (R_Q R_Q^T = Q, the process-noise covariance);
 - observation of the 14 uncertain coordinates after the step: z = s_true' + sqrt(W(s_true)) xi,
   W (eq. 6-8) at the TRUE state at the start of the step (the planner's timing: eq. 4 uses W at
@@ -25,12 +25,13 @@ which separates the filter's correctness from the mismatch of W at the true stat
 """
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 
 from ..model import layout
 from ..model.belief import _TRIL
 from ..model.dynamics import process_noise_covariance
-from ..model.observation import quadrature_rule
+from ..model.observation import expected_fovea_sigmoid
 from ..problem import EyeHandProblem
 
 UNC = np.asarray(layout.UNCERTAIN_COORDS)
@@ -43,6 +44,12 @@ def process_noise_root(problem: EyeHandProblem) -> np.ndarray:
     if np.count_nonzero(Q - np.diag(np.diag(Q))) == 0:
         return np.diag(np.sqrt(np.diag(Q)))
     return np.linalg.cholesky(Q)
+
+
+def _erf(x):
+    """erf elementwise on a numpy array (CasADi's, evaluated numerically: numpy has none)."""
+    x = np.asarray(x, float)
+    return np.asarray(ca.erf(ca.DM(x.ravel()))).reshape(x.shape)
 
 
 def sigmoid(x):
@@ -78,18 +85,19 @@ class NumpyTrialModel:
             out[:, layout.K] = p.tau + k / (1 + p.alpha_k * speed)
         return out
 
-    def _vision(self, name, kd, d):
-        """Eq. 6-8 of one element at distances d (any shape), kd broadcast against it."""
+    def _vision(self, name, kd, d, fovea=None):
+        """Eq. 6-8 of one element at distances d (any shape), kd broadcast against it; `fovea`: the
+        foveation sigmoid's value in place of eq. 6's at d (its expectation under the belief)."""
         p = self.p
-        vision = kd + p.sigma_o * sigmoid((d - p.eta) / p.l_d)
+        vision = kd + p.sigma_o * (sigmoid((d - p.eta) / p.l_d) if fovea is None else fovea)
         if name.startswith("hand") and p.proprioceptive_cap == "fusion":
             vision = 1 / (1 / p.sigma_p + 1 / vision)
         return vision
 
     def observation_variances(self, s, variances=None):
         """W (T, 14), eq. 6-8 with the proprioceptive cap, per step (density / tau): at the states s
-        (T, 17), or with `variances` (T, 14) its expectation over N(s, variances) by the folded
-        Gauss-Hermite rule of observation.quadrature_rule (model.observation_noise: expected)."""
+        (T, 17), or with `variances` (T, 14) its expectation over N(s, variances), the closed form
+        observation.expected_fovea_sigmoid with numpy's operations (model.observation_noise: expected)."""
         p = self.p
         gaze = s[:, layout.GAZE:layout.GAZE + 2]
         kd = p.delay_amplitude * sigmoid((p.mu - s[:, layout.K]) / p.l_k)
@@ -99,10 +107,8 @@ class NumpyTrialModel:
             if variances is None:
                 cols.append(self._vision(name, kd, d))
                 continue
-            u1, u2, w = quadrature_rule()
-            sd = np.sqrt(0.5 * (variances[:, 2 * e] + variances[:, 2 * e + 1]))[:, None]
-            dq = np.sqrt((d[:, None] + sd * u1) ** 2 + (sd * u2) ** 2)
-            cols.append(self._vision(name, kd[:, None], dq) @ w)
+            var = 0.5 * (variances[:, 2 * e] + variances[:, 2 * e + 1])
+            cols.append(self._vision(name, kd, d, expected_fovea_sigmoid(d, var, p.eta, p.l_d, _erf, np.sqrt)))
         return np.repeat(np.stack(cols, axis=1), 2, axis=1) / p.tau
 
     def filter_noise(self, s, P):
