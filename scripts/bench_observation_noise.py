@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import time
 
@@ -22,15 +23,18 @@ from eyehand_casadi.pipeline.settings import run_settings, search_options
 from eyehand_casadi.search import build_starts
 
 
-def best_time(fn, repeats: int) -> float:
-    """The fastest of `repeats` calls of fn (seconds): the machine is shared, the minimum is the
-    least disturbed measurement."""
-    times = []
+def best_time(fn, repeats: int) -> tuple[float, float]:
+    """The fastest of `repeats` calls of fn: (wall seconds, CPU seconds of this process).  The
+    machine is shared: the minimum is the least disturbed measurement, and the CPU time is what the
+    call itself costs (a call longer than the scheduler's slice is preempted on a loaded machine
+    even in its best repeat, so the wall-time ratio of a long to a short call overstates it)."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return min(wall), min(cpu)
 
 
 def measure(mode: str, N: int, tau: float, iterations: int, repeats: int) -> dict:
@@ -50,11 +54,13 @@ def measure(mode: str, N: int, tau: float, iterations: int, repeats: int) -> dic
     U = start.U0
     engine.linearize(X, U)
     bp = engine.backward(1e-3)
-    parts = {"linearize_s": best_time(lambda: engine.linearize(X, U), repeats),
-             "backward_s": best_time(lambda: engine.backward(1e-3), repeats),
-             "rollout_s": best_time(lambda: engine.rollout(X, U, bp.k, bp.K, 0.5), repeats)}
+    timed = {"linearize": best_time(lambda: engine.linearize(X, U), repeats),
+             "backward": best_time(lambda: engine.backward(1e-3), repeats),
+             "rollout": best_time(lambda: engine.rollout(X, U, bp.k, bp.K, 0.5), repeats)}
+    parts = {f"{k}_s": v[0] for k, v in timed.items()} | {f"{k}_cpu_s": v[1] for k, v in timed.items()}
     res = solver.solve(start.U0)
-    return {"mode": mode, "N": N, "build_s": build_s, **parts, "iteration_s": sum(parts.values()),
+    return {"mode": mode, "N": N, "build_s": build_s, **parts, "iteration_s": sum(v[0] for v in timed.values()),
+            "iteration_cpu_s": sum(v[1] for v in timed.values()),
             "solve_iterations": res.iterations, "solve_per_iteration_s": res.info["timings"]["per_iteration"],
             "status": res.status, "cost": res.cost}
 
@@ -70,15 +76,18 @@ def main(argv=None) -> int:
     tau = args.horizon_s / args.N
     rows = [measure(mode, args.N, tau, args.iterations, args.repeats) for mode in ("mean", "expected")]
     ratio = rows[1]["iteration_s"] / rows[0]["iteration_s"]
+    ratio_cpu = rows[1]["iteration_cpu_s"] / rows[0]["iteration_cpu_s"]
     for r in rows:
         print(f"observation_noise {r['mode']:8s} N {r['N']}: iteration {1e3 * r['iteration_s']:.2f} ms (linearize "
               f"{1e3 * r['linearize_s']:.2f}, backward {1e3 * r['backward_s']:.2f}, rollout {1e3 * r['rollout_s']:.2f}); "
               f"build {r['build_s']:.1f} s; a solve: {1e3 * r['solve_per_iteration_s']:.2f} ms/iteration over "
               f"{r['solve_iterations']} iterations ({r['status']}, cost {r['cost']:.6g})")
-    print(f"ratio expected / mean, one iteration (linearize + backward + rollout): {ratio:.2f} (target <= 2)")
+        print(f"  CPU time: iteration {1e3 * r['iteration_cpu_s']:.2f} ms (linearize {1e3 * r['linearize_cpu_s']:.2f})")
+    print(f"ratio expected / mean, one iteration (linearize + backward + rollout): wall {ratio:.2f}, CPU {ratio_cpu:.2f} "
+          f"(target <= 2); load average {os.getloadavg()[0]:.1f}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"rows": rows, "ratio": ratio}, f, indent=1)
+            json.dump({"rows": rows, "ratio": ratio, "ratio_cpu": ratio_cpu}, f, indent=1)
     return 0 if ratio <= 2.0 else 1
 
 

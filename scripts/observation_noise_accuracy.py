@@ -46,7 +46,8 @@ def gauss_hermite(nu, std, eta, l_d, n):
 
 
 def rules(eta, l_d):
-    out = {"closed form (4 erf)": (4, lambda nu, std: expected_fovea_sigmoid(nu, std ** 2, eta, l_d, erf, np.sqrt))}
+    closed = lambda nu, std: expected_fovea_sigmoid(nu, std ** 2, eta, l_d, erf, np.sqrt, np.exp, np.log)  # noqa: E731
+    out = {"closed form (4 erf)": (4, closed)}
     for n in (2, 4, 6, 8, 12):
         out[f"Gauss-Hermite {n}x{n}"] = (n * n // 2, lambda nu, std, n=n: gauss_hermite(nu, std, eta, l_d, n))
     return out

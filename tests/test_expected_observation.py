@@ -100,7 +100,8 @@ def exact_sigmoid_expectation(nu, std, eta, l_d):
 @pytest.mark.parametrize("std", [0.002, 0.006, 0.01, 0.03])
 def test_closed_form_within_its_measured_bound_of_the_exact_integral(params, std):
     nus = np.array([0.0, 0.005, 0.011, 0.02, 0.03, 0.035, 0.04, 0.05, 0.08, 0.12])
-    got = expected_fovea_sigmoid(nus, np.full(nus.shape, std ** 2), params.eta, params.l_d, _erf, np.sqrt)
+    got = expected_fovea_sigmoid(nus, np.full(nus.shape, std ** 2), params.eta, params.l_d,
+                                 _erf, np.sqrt, np.exp, np.log)
     ref = np.array([exact_sigmoid_expectation(nu, std, params.eta, params.l_d) for nu in nus])
     assert np.all(np.abs(got / ref - 1) <= BOUND[std]), np.abs(got / ref - 1)
 

@@ -83,9 +83,10 @@ def normal_cdf(x, erf):
     return 0.5 * (1 + erf(x / np.sqrt(2.0)))
 
 
-def expected_fovea_sigmoid(nu, var, eta: float, l_d: float, erf=ca.erf, sqrt=ca.sqrt):
+def expected_fovea_sigmoid(nu, var, eta: float, l_d: float, erf=ca.erf, sqrt=ca.sqrt, exp=ca.exp, log=ca.log):
     """E[sigmoid((d - eta) / l_d)], d = |x - gaze|, x ~ N(mean, var I_2), nu = |mean - gaze| (eq. 6
-    averaged over the belief), in closed form; written once for CasADi and numpy (`erf`, `sqrt`).
+    averaged over the belief), in closed form; written once for CasADi and numpy (`erf`, `sqrt`,
+    `exp`, `log`).
 
     (d / sigma)^2 is non-central chi-square with 2 degrees of freedom and non-centrality nu^2 / var:
     Sankaran's transform Y = (d^2 / D)^h, D = E d^2 = nu^2 + 2 var, is nearly normal, N(mu_Y, s_Y^2),
@@ -110,12 +111,16 @@ def expected_fovea_sigmoid(nu, var, eta: float, l_d: float, erf=ca.erf, sqrt=ca.
     mu_Y = 1 + h * p * (h - 1 - 0.5 * (2 - h) * m * p)
     var_Y = 2 * h * h * p * (1 + 0.5 * m * p)
     mean_distance = sqrt(nu * nu + var)
+    log_D = log(D)
     total = 0
     for a, c in zip(PROBIT_WEIGHTS, PROBIT_SCALES):
         w = (c * l_d) ** 2
         r = (eta * var + mean_distance * w) / (var + w)
-        Y = (r * r / D) ** h
-        slope = 2 * h * Y / r
+        log_r = log(r)
+        # Y = (r^2 / D)^h and its slope 2 h Y / r as exponentials of logs: pow's generated second
+        # derivatives take more transcendental calls (the DDP iteration's cost, docs/model.md)
+        Y = exp(h * (2 * log_r - log_D))
+        slope = 2 * h * exp(h * (2 * log_r - log_D) - log_r)
         total = total + a * normal_cdf((mu_Y - Y - slope * (eta - r)) / sqrt(var_Y + slope * slope * w), erf)
     return total
 

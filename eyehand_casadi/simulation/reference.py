@@ -108,7 +108,8 @@ class NumpyTrialModel:
                 cols.append(self._vision(name, kd, d))
                 continue
             var = 0.5 * (variances[:, 2 * e] + variances[:, 2 * e + 1])
-            cols.append(self._vision(name, kd, d, expected_fovea_sigmoid(d, var, p.eta, p.l_d, _erf, np.sqrt)))
+            fovea = expected_fovea_sigmoid(d, var, p.eta, p.l_d, _erf, np.sqrt, np.exp, np.log)
+            cols.append(self._vision(name, kd, d, fovea))
         return np.repeat(np.stack(cols, axis=1), 2, axis=1) / p.tau
 
     def filter_noise(self, s, P):
