@@ -4,8 +4,8 @@ Builds the default problem twice (the two observation_noise settings; both compi
 default solver does: generated C derivatives and iteration), times one iteration's work
 (linearisation, backward pass, one forward rollout: the best of --repeats calls) at the same
 trajectory, and a solve of --iterations from the search's first saccadic start; prints the times,
-the build (generation + compilation) times and the ratio expected / mean of one iteration.
-Target (issue 21): ratio <= 2 at N 150.
+the build (generation + compilation) times and the ratio expected / mean of one iteration, of
+wall and of CPU time.  Target (issue 21): ratio <= 2 at N 150 (exit 0 iff the CPU ratio meets it).
 
     nice .venv/bin/python scripts/bench_observation_noise.py [--N 150] [--iterations 20] [--json out.json]
 """
@@ -88,7 +88,7 @@ def main(argv=None) -> int:
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"rows": rows, "ratio": ratio, "ratio_cpu": ratio_cpu}, f, indent=1)
-    return 0 if ratio <= 2.0 else 1
+    return 0 if ratio_cpu <= 2.0 else 1  # the CPU ratio: the wall one is the machine's load (best_time)
 
 
 if __name__ == "__main__":

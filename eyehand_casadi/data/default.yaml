@@ -57,9 +57,9 @@ model:
   proprioceptive_cap: fusion # fusion: 1/(1/sigma_p + 1/vision), the smooth Bayes-optimal cap | none: vision only
   observation_noise: mean    # W of the belief update (planner and trials' EKF): mean: W at the belief's mean (the paper's EKF) |
                              # expected: E_b[W], eq. 6-8 averaged over the belief (a closed form, docs/model.md). expected is the
-                             # consistent filter (N 40, rigid worlds: NEES in band, success 0.245 against 0.17) but its DDP
-                             # iteration costs 8x W(mean)'s at N 150 (the 2x target unmet) and the 12 scenes are not re-measured
-                             # with it, so the default stays the paper's (docs/model.md)
+                             # consistent filter (N 40, rigid worlds: NEES in band, success 0.245 against 0.17; the 12 scenes keep
+                             # their fixation order and gates) at 1.8-1.9x W(mean)'s CPU time per DDP iteration (N 150); kept
+                             # the paper's until the shipped results, derived with mean, are re-derived (docs/model.md)
 
 cost:
   action_weight: 1.0         # scale of a^T M a (eq. 9); the cost is the integral of velocity^T M velocity
