@@ -6,6 +6,8 @@ eyehand-fit of the --fit keys on it.  Prints per set the estimates and intervals
 coverage of the 95% intervals with its Wilson interval and the median relative error.
 
   nice python scripts/fit_recovery.py --truth cost.obstacle_weight=0.05 --fit cost.obstacle_weight=0.01:0.25 --sets 10
+
+A key fitted but not in --truth is fitted at the config's value's start and reported, not scored.
 """
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ from eyehand_casadi.simulation.outcomes import wilson_interval
 CHEAP = {"horizon.N": 40, "horizon.tau": 0.075, "search.orders": [["first_gate", "second_gate", "target"]],
          "search.lead_times_s": [1.0], "search.target_delays_s": [-0.15], "search.routes": [["through", "through"]],
          "search.refine_plans": 1, "search.refine_max_solves": 6, "search.include_plain": False, "search.workers": 1,
-         "world.prior_scale": 0.1, "fit.trials": 40, "fit.grid": 7, "fit.max_evaluations": 15, "recordings.bootstrap": 500}
+         "world.prior_scale": 0.1, "fit.trials": 64, "fit.grid": 7, "fit.max_evaluations": 10, "recordings.bootstrap": 500}
 
 
 def main(argv=None) -> int:
@@ -51,11 +53,15 @@ def main(argv=None) -> int:
         for s in range(args.sets):
             data = work / f"synthetic_set{s}"
             model_dataset(cfg, truth, str(data), args.subjects, args.trials, seed=100 + s)
-            rep = run_fit(str(data), {**cfg, "seed": s}, args.fit, str(work / f"fit{s}"), echo=lambda m: None)
-            row = {"set": s, **{k: rep["parameters"][k] for k in keys}, "evaluations": rep["evaluations"]}
+            rep = run_fit(str(data), {**cfg, "seed": s}, args.fit, str(work / f"fit{s}"), echo=lambda m: None,
+                          run_outputs=False)
+            row = {"set": s, **{k: rep["parameters"][k] for k in keys}, "evaluations": rep["evaluations"],
+                   "objective": rep["objective"], "wall_time_s": rep["wall_time_s"]}
             rows.append(row)
             print(f"set {s}: " + "; ".join(
-                f"{k} {p['estimate']:.4g} [{p['interval_95'][0]:.4g}, {p['interval_95'][1]:.4g}]" if p["determined"]
+                f"{k} {p['estimate']:.4g} [{p['interval_95'][0]:.4g}, {p['interval_95'][1]:.4g}] "
+                f"(Wald [{p['wald_interval_95'][0]:.4g}, {p['wald_interval_95'][1]:.4g}])"
+                if p["determined"]
                 else f"{k} {p['message']}" for k, p in ((k, row[k]) for k in keys)) + f" ({time.perf_counter() - t0:.0f} s)", flush=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -65,12 +71,16 @@ def main(argv=None) -> int:
             continue
         ok = [r[k] for r in rows if r[k]["determined"]]
         cover = sum(p["interval_95"][0] <= truth[k] <= p["interval_95"][1] for p in ok)
+        cover_wald = sum(p["wald_interval_95"][0] <= truth[k] <= p["wald_interval_95"][1] for p in ok)
         rel = [abs(p["estimate"] - truth[k]) / abs(truth[k]) for p in ok]
         lo, hi = wilson_interval(cover, len(rows), 0.95)
-        summary[k] = {"covered": cover, "sets": len(rows), "determined": len(ok), "wilson_95": [lo, hi],
+        plo, phi = wilson_interval(cover_wald, len(rows), 0.95)
+        summary[k] = {"covered": cover, "covered_wald": cover_wald, "sets": len(rows), "determined": len(ok),
+                      "wilson_95": [lo, hi], "wilson_95_wald": [plo, phi],
                       "median_relative_error": float(np.median(rel)) if rel else None}
-        print(f"{k}: truth {truth[k]:g}; determined in {len(ok)}/{len(rows)}; covered {cover}/{len(rows)} "
-              f"(Wilson 95% [{lo:.3f}, {hi:.3f}]); median relative error "
+        print(f"{k}: truth {truth[k]:g}; determined in {len(ok)}/{len(rows)}; covered by the reported (profile) 95% interval "
+              f"{cover}/{len(rows)} (Wilson 95% [{lo:.3f}, {hi:.3f}]), by the sandwich's Wald interval {cover_wald}/{len(rows)} "
+              f"(Wilson 95% [{plo:.3f}, {phi:.3f}]); median relative error "
               + (f"{summary[k]['median_relative_error']:.3f}" if rel else "n/a"))
     print(f"wall time {time.perf_counter() - t0:.0f} s")
     if args.json:

@@ -1,5 +1,5 @@
 """eyehand-fit (docs/fit.md): the estimator's pieces, a key without influence called not determined,
-and a cheap recovery of model.sigma_c from synthetic data made by the model itself (N 40)."""
+and a cheap recovery of cost.obstacle_weight from synthetic data made by the model itself (N 40)."""
 from __future__ import annotations
 
 import json
@@ -52,8 +52,46 @@ def test_profile_interval_and_flat_verdict():
     flat = {"k": (xs, 0.5 + 0 * xs)}
     why = est.identifiability(["k"], [(0, 2)], [1.0], [0.1], [[1.0]], flat, 0.5)
     assert why["k"].startswith("not determined: flat profile")
-    into = est.identifiability(["k"], [(0, 2)], [1.9], [0.1], [[1.0]], {"k": (xs, q)}, 0.0)
+    inside = est.identifiability(["k"], [(0, 2)], [1.0], [0.1], [[1.0]], {"k": (xs, q)}, 0.0)
+    assert inside["k"] is None
+    q_edge = 25 * (xs - 1.9) ** 2  # within 3.84 of the minimum up to the upper bound
+    assert est.profile_interval(xs, q_edge, 0.0) is None
+    into = est.identifiability(["k"], [(0, 2)], [1.9], [0.1], [[1.0]], {"k": (xs, q_edge)}, 0.0)
     assert "runs into the bounds" in into["k"]
+
+
+def test_model_sampling_covariance_of_the_means():
+    """The model's statistics are means of its simulated trials: their covariance is the trials'
+    over their number, pairwise where a trial lacks a quantity (a gate never fixated)."""
+    from eyehand_casadi.pipeline.fit import model_covariance, trials_covariance
+
+    rng = np.random.default_rng(4)
+    rows = rng.standard_normal((50, 3)) @ np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]])
+    np.testing.assert_allclose(trials_covariance(rows), np.cov(rows, rowvar=False), rtol=1e-12)
+    gappy = rows.copy()
+    gappy[:10, 2] = np.nan
+    C = trials_covariance(gappy)
+    assert C[2, 2] == pytest.approx(np.var(rows[10:, 2], ddof=1))
+    assert C[0, 0] == pytest.approx(np.var(rows[:, 0], ddof=1))
+    keep = np.array([True, False, True])
+    row = {"trials": 50, "statistics_covariance": (C / 50).tolist()}
+    np.testing.assert_allclose(model_covariance(row, keep), (C / 50)[np.ix_(keep, keep)])
+    assert not model_covariance({"trials": 1, "statistics_covariance": None}, keep).any()  # the plan alone
+
+
+def test_the_weight_recomputes_every_finished_objective(tmp_path):
+    """The weight comes from the start point's evaluation: every row's Q is recomputed with it, and
+    Q before it is set is NaN (not a number made with another weight)."""
+    from eyehand_casadi.fit.runner import Fit, Journal
+
+    j = Journal(tmp_path / "p" / "evaluations.jsonl", resume=False)
+    data, keep = np.array([1.0, 2.0]), np.array([True, True])
+    fit = Fit(None, None, j, data, keep, None, np.eye(2), lambda m: None)
+    row = {"theta": [0.1], "statistics": [0.0, 0.0]}
+    assert np.isnan(fit.q(row))
+    j.add({**row, "objective": fit.q(row)}, np.zeros((2, 6)))
+    fit.set_weight(np.linalg.cholesky(np.diag([1.0, 4.0])))
+    assert j.rows[Journal.key([0.1])]["objective"] == pytest.approx(1.0 + 4.0 / 4.0)
 
 
 @pytest.fixture(scope="module")
@@ -92,15 +130,17 @@ def cfg_overrides(cfg) -> dict:
     return out
 
 
-@pytest.mark.xfail(reason="recovery is not shown (issue 24 open): on the merged main (the gate cost counted once, mean_feedback trials, refinement) this one-seed N 40 recovery failed; the fit helper had already called it weak evidence (the 10-set study missed the truth on its first set)", strict=False)
 def test_recovery_of_the_obstacle_weight_at_N40(model_data, tmp_path):
-    """The model's own data (truth 0.05, not told): the fit from closed-loop trials covers it."""
+    """The model's own data (truth 0.05, not told: the fit's config says 0.1): the fit from 64
+    closed-loop trials with the tracker's noise covers it (one seed; scripts/fit_recovery.py's 10 sets
+    measure the coverage, docs/fit.md)."""
     from eyehand_casadi.config import apply_overrides
     from eyehand_casadi.pipeline.fit import run_fit
 
     cfg, data = model_data
-    cfg = apply_overrides(cfg, {"fit.trials": 32, "fit.grid": 7})
-    rep = run_fit(str(data), cfg, ["cost.obstacle_weight=0.01:0.25"], str(tmp_path / "fit"), echo=lambda m: None)
+    cfg = apply_overrides(cfg, {"fit.trials": 64, "fit.grid": 7, "cost.obstacle_weight": 0.1})
+    rep = run_fit(str(data), cfg, ["cost.obstacle_weight=0.01:0.25"], str(tmp_path / "fit"), echo=lambda m: None,
+                  run_outputs=False)
     p = rep["parameters"]["cost.obstacle_weight"]
     assert p["determined"], p["message"]
     assert p["interval_95"][0] <= 0.05 <= p["interval_95"][1]

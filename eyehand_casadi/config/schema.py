@@ -193,6 +193,8 @@ SCHEMA: dict[str, Any] = {
                             "a non-empty list of " + ", ".join(FIT_STATISTICS)),
         "max_evaluations": Field("int", lambda n: 1 <= n <= 100_000, "an integer from 1 to 100000"),
         "step": between(1e-6, 0.5, "a fraction of a parameter's range"),
+        "gaze_noise_deg": between(0.0, 10.0, "a gaze noise in degrees"),
+        "hand_noise": between(0.0, 1.0, "a hand noise in scene widths"),
         "workers": Field("int", lambda n: 0 <= n <= 4096, "an integer from 0 to 4096"),
         "executor": Field("str", choices=EXECUTORS),
     },

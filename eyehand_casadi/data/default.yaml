@@ -191,6 +191,10 @@ fit:                         # eyehand-fit: parameters from behaviour (docs/fit.
   grid: 9                    # points per fitted parameter in the first stage's grid (a 2-parameter fit: 9 x 9)
   max_evaluations: 60        # at most this many evaluations in the local refinement (bounded Nelder-Mead)
   step: 0.02                 # central-difference step of the Jacobian, as a fraction of each parameter's range
+  # The tracker's noise on the model's closed-loop trials (trials > 0), as on the data's: the statistics are read through
+  # the same measurement (simulated moments simulate the data's whole making); seeded, the same at every evaluation
+  gaze_noise_deg: 0.1        # std of the gaze per sample (degrees of visual angle), white; a typical video tracker's precision
+  hand_noise: 0.001          # std of each hand's x and y per sample (scene widths)
   workers: 1                 # unused for local: local evaluations run in this process (pymovements' polars deadlocks in forked workers)
   executor: local            # where the evaluations run: local (this process) or dask (the cluster at $EYEHAND_SCHEDULER, in parallel)
 

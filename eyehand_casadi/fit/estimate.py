@@ -10,6 +10,12 @@ Standard errors: the GMM sandwich V = (G'WG)^-1 G'W Sigma W G (G'WG)^-1 with G =
 central differences at the estimate (Hansen 1982; Newey and McFadden 1994, thm 3.2), exact for
 the weight actually used, whatever the shrinkage.
 
+The reported 95% interval is the profile's: the values where Q is within 3.84 of its minimum (with
+W the inverse of the whole covariance of r, the data's and the simulated model's, the criterion
+difference is ~chi-square_1: Newey and West 1987).  The sandwich's Wald interval is reported beside
+it; it linearises the statistics, which the obstacle weight's profile (steep below, flat above)
+does not allow.
+
 A parameter is `not determined` when its profile rises by less than 3.84 over its bounds (flat), its
 95% interval runs into a bound, or it correlates with another above 0.95 (`identifiability`).
 """
@@ -93,17 +99,20 @@ def profile_interval(xs: np.ndarray, q: np.ndarray, q_min: float) -> list[float]
 
 
 def identifiability(keys, bounds, estimate, se, corr, profiles, q_min) -> dict:
-    """Per key: None when determined, else why not (see the module docstring)."""
+    """Per key: None when determined, else why not (see the module docstring).  The 95% interval is
+    the profile's (where Q is within 3.84 of its minimum): the criterion-difference test of
+    efficient minimum distance (Newey and West 1987), valid where the sandwich's linearisation is
+    not (a profile steep on one side and flat on the other, as the obstacle weight's)."""
     out = {}
     for j, key in enumerate(keys):
         lo, hi = bounds[j]
         xs, q = profiles[key]
         rise = float(np.max(q) - q_min)
         why = None
-        if rise < CHI2_1_95 or not np.isfinite(se[j]):
+        if rise < CHI2_1_95:
             why = (f"not determined: flat profile (the objective rises by {rise:.3g} < {CHI2_1_95:.2f} over "
                    f"[{lo:g}, {hi:g}]; the statistics do not depend on {key})")
-        elif estimate[j] - 1.96 * se[j] < lo or estimate[j] + 1.96 * se[j] > hi:
+        elif profile_interval(xs, q, q_min) is None:
             why = f"not determined: the 95% interval runs into the bounds [{lo:g}, {hi:g}]"
         else:
             others = [keys[k] for k in range(len(keys)) if k != j and abs(corr[j][k]) > MAX_CORRELATION]

@@ -1,4 +1,4 @@
-"""fit.png: each parameter's profile (Q - Q_min, the 3.84 line, the estimate and its intervals);
+"""fit.png: each parameter's profile (Q - Q_min, the 3.84 line, the estimate and its profile interval);
 for two or more parameters, a pair plot of the grid's objective with the estimate's 95% ellipse."""
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ def _profile_axis(ax, key, xs, q, p, q_min):
     ax.set_ylabel("Q - Q_min")
     if p["determined"]:
         ax.axvline(p["estimate"], color="C3")
-        ax.axvspan(*p["interval_95"], color="C3", alpha=0.15, label="95% (sandwich)")
+        ax.axvspan(*p["interval_95"], color="C3", alpha=0.15, label="95% (profile)")
         ax.set_title(f"{key} = {p['estimate']:.4g} +- {p['standard_error']:.2g}", fontsize=9)
         ax.legend(fontsize=7)
     else:

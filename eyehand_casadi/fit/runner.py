@@ -1,11 +1,11 @@
 """eyehand-fit's workflow: data -> statistics -> evaluations (grid, refinement, Jacobian) -> fit.
 
 Stages (docs/fit.md): (1) the data's statistics and their bootstrap covariance; (2) the plan at the
-start point by the config's search; (3) a grid of `fit.grid` points per parameter, every point
-warm-started from that plan, on the executor; (4) bounded Nelder-Mead (scipy.optimize) from the
-grid's best point, each evaluation warm-started from the previous one's plan; (5) the Jacobian by
-central differences at the estimate, warm-started from the estimate's plan; the sandwich
-covariance, profiles and the identifiability verdicts.
+start point by the config's search, and its evaluation (the model's sampling covariance there goes
+into the weight); (3) a grid of `fit.grid` points per parameter, on the executor; (4) bounded
+Nelder-Mead (scipy.optimize) from the grid's best point; (5) the Jacobian by central differences
+at the estimate; the sandwich covariance, profiles and the identifiability verdicts.  Every
+evaluation is warm-started from the start plan, so that Q is a function of theta alone.
 
 Evaluations are journalled one JSON line each in `<out>.partial/evaluations.jsonl` as they finish
 (with the plans in plans/<i>.npz, read back by runs.read_solution), so `--resume` reuses them; the output directory itself is written
@@ -69,7 +69,16 @@ class Fit:
         self.t0 = time.perf_counter()
 
     def q(self, row: dict) -> float:
+        """Q of a row; NaN before the weight is set (the start point's evaluation makes it)."""
+        if self.L is None:
+            return float("nan")
         return est.objective(est.residual(self.data, row["statistics"], self.cov_diag, self.keep), self.L)
+
+    def set_weight(self, L: np.ndarray):
+        """The weight's Cholesky factor; every finished row's Q recomputed with it."""
+        self.L = L
+        for row in self.journal.rows.values():
+            row["objective"] = self.q(row)
 
     def run(self, thetas: list, U0: np.ndarray, stage: str) -> list[dict]:
         """The rows of thetas (the journal's when done before), new ones on the executor."""
@@ -101,19 +110,18 @@ def grid_points(bounds, n: int) -> list[tuple]:
     return [tuple(float(m.flat[i]) for m in mesh) for i in range(mesh[0].size)]
 
 
-def refine(fit: Fit, start, bounds, max_evaluations: int, grid: int) -> tuple:
+def refine(fit: Fit, start, bounds, max_evaluations: int, grid: int, U0: np.ndarray) -> tuple:
     """Bounded Nelder-Mead (scipy.optimize.minimize) in coordinates scaled to [0, 1] per parameter,
-    each evaluation warm-started from the previous one's plan."""
+    every evaluation warm-started from the start plan U0, as the grid's: Q is then a function of
+    theta alone, not of the path that reached it (a warm start from the previous evaluation's plan
+    made Q depend on the order of the evaluations)."""
     from scipy.optimize import minimize
 
     lo, span = np.array([b[0] for b in bounds]), np.array([b[1] - b[0] for b in bounds])
-    last = {"U": fit.plan(start)}
 
     def q(z):
         theta = tuple(float(v) for v in np.clip(lo + span * z, lo, lo + span))
-        row = fit.run([theta], last["U"], "refine")[0]
-        last["U"] = fit.plan(theta)
-        return row["objective"]
+        return fit.run([theta], U0, "refine")[0]["objective"]
 
     z0 = (np.array(start) - lo) / span
     simplex = [z0] + [np.clip(z0 + np.eye(len(z0))[j] * 0.5 / (grid - 1), 0, 1)
@@ -124,8 +132,9 @@ def refine(fit: Fit, start, bounds, max_evaluations: int, grid: int) -> tuple:
     return tuple(float(v) for v in np.clip(lo + span * res.x, lo, lo + span))
 
 
-def jacobian(fit: Fit, theta, bounds, step: float, keep: np.ndarray) -> np.ndarray:
-    """dm/dtheta (statistics kept, parameters) by central differences (one-sided at a bound)."""
+def jacobian(fit: Fit, theta, bounds, step: float, keep: np.ndarray, U0: np.ndarray) -> np.ndarray:
+    """dm/dtheta (statistics kept, parameters) by central differences (one-sided at a bound), each
+    point warm-started from the start plan U0 as every other evaluation."""
     points, pairs = [], []
     for j, (lo, hi) in enumerate(bounds):
         h = step * (hi - lo)
@@ -134,7 +143,30 @@ def jacobian(fit: Fit, theta, bounds, step: float, keep: np.ndarray) -> np.ndarr
         pa[j], pb[j] = a, b
         points += [tuple(pa), tuple(pb)]
         pairs.append(b - a)
-    rows = fit.run(points, fit.plan(theta), "jacobian")
+    rows = fit.run(points, U0, "jacobian")
     stat = [np.array([np.nan if v is None else v for v in r["statistics"]]) for r in rows]
     G = np.stack([(stat[2 * j + 1] - stat[2 * j]) / pairs[j] for j in range(len(bounds))], axis=1)
     return np.where(np.isfinite(G), G, 0.0)[keep]
+
+
+def profile_crossings(fit: Fit, theta_hat, bounds, U0: np.ndarray, steps: int) -> None:
+    """One parameter: the points where Q rises by 3.84 over its minimum, located by `steps` bisections
+    on each side of the estimate between the last evaluated point inside and the first outside (the
+    evaluations join the profile; a side that never rises that far is left alone: the interval runs
+    into that bound)."""
+    for side in (-1, 1):
+        for _ in range(steps):
+            rows = list(fit.journal.rows.values())
+            q_min = min(r["objective"] for r in rows)
+            xs = np.array([r["theta"][0] for r in rows])
+            rise = np.array([r["objective"] for r in rows]) - q_min
+            beyond = side * (xs - theta_hat[0]) > 0
+            outside = beyond & (rise > est.CHI2_1_95)
+            if not outside.any():
+                break
+            b = xs[outside][np.argmin(np.abs(xs[outside] - theta_hat[0]))]
+            inside = (side * (xs - theta_hat[0]) >= 0) & (side * (b - xs) > 0) & (rise <= est.CHI2_1_95)
+            a = xs[inside][np.argmax(np.abs(xs[inside] - theta_hat[0]))] if inside.any() else theta_hat[0]
+            if abs(b - a) <= 1e-3 * (bounds[0][1] - bounds[0][0]):
+                break
+            fit.run([(0.5 * (a + b),)], U0, "profile")

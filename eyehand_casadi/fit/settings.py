@@ -19,6 +19,8 @@ class FitSettings:
     statistics: tuple[str, ...]                 # the groups fitted (statistics.py)
     max_evaluations: int                        # of the Nelder-Mead refinement
     step: float                                 # the Jacobian's step, a fraction of each range
+    gaze_noise_deg: float                       # the tracker's noise on the model's trials: gaze (degrees)
+    hand_noise: float                           # and hands (scene widths)
     executor: str                               # local | dask
     workers: int
     scheduler: str | None

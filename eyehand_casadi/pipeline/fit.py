@@ -23,11 +23,12 @@ from ..choices import METHODS
 from ..executors import LocalExecutor
 from ..fit import estimate as est
 from ..fit import statistics
-from ..fit.runner import Fit, Journal, grid_points, jacobian, refine
+from ..fit.runner import Fit, Journal, grid_points, jacobian, profile_crossings, refine
 from ..fit.settings import FitSettings
 from ..io import RunDirectory, write_json_atomic, write_npz_atomic
 from ..recordings.check import check_data
 from ..recordings.compare import match_scene, model_result, trial_result
+from ..recordings.events import model_samples
 from ..recordings.settings import RecordingSettings
 from ..runs import read_init_controls
 from ..simulation.engine import simulate_trials
@@ -39,6 +40,8 @@ from .plan import solution_arrays, solve_plan
 from .settings import RunSettings, config_seed, fit_settings, recording_settings, run_settings
 
 MODEL_SEED_OFFSET = 7919  # the model's simulated worlds are not the data's (a synthetic data set uses the seed)
+NOISE_SEED_OFFSET = 1_000_003  # the tracker noise's stream, apart from the worlds'
+PROFILE_BISECTIONS = 3  # one parameter: bisections locating each end of the profile interval (a range/2^3 finer end)
 PLAN_SETTINGS = {"codegen.enabled": False, "solver.verbose": 0}  # a new value would compile a new library
 
 
@@ -47,19 +50,47 @@ def parameter_config(cfg: dict, keys, theta) -> dict:
     return config_mod.apply_overrides(cfg, {k: float(v) for k, v in zip(keys, theta)})
 
 
+def tracker_noise(gaze: np.ndarray, hands: dict, rng: np.random.Generator, gaze_sd: float, hand_sd: float):
+    """(gaze, hands) with white Gaussian tracker noise added (std gaze_sd, hand_sd in scene widths per
+    sample): the measurement that makes a trial's samples, the data's and the model's alike."""
+    gaze = gaze + gaze_sd * rng.standard_normal(gaze.shape)
+    return gaze, {h: xy + hand_sd * rng.standard_normal(xy.shape) for h, xy in hands.items()}
+
+
 def model_trials(s: RunSettings, fs: FitSettings, rec: RecordingSettings, problem, arrays: dict, meta,
                  initial_mean: np.ndarray) -> list[dict]:
     """The model's trials for the statistics, through the data's event analysis: its plan
     (fit.trials 0), or fit.trials closed-loop trials of the plan (eyehand-simulate's engine, DDP's
-    feedback policy) in worlds of a fixed seed, the same at every evaluation (common random
+    feedback policy) in worlds of a fixed seed, recorded with the tracker's noise (fit.gaze_noise_deg,
+    fit.hand_noise) of a fixed seed: the same worlds and noise at every evaluation (common random
     numbers: the objective does not jitter from one parameter value to the next).  The one place
     that turns a solved plan into the model's trials as the data path sees them."""
     if fs.trials == 0:
         return [model_result(arrays["t"], arrays["mean"], initial_mean, meta, rec, subject="model", trial=0, scene="model")]
     worlds = sample_worlds(problem, fs.trials, s.seed + MODEL_SEED_OFFSET, s.simulate.world)
     batch = simulate_trials(problem, arrays, "feedback", worlds, workers=1, codegen=s.codegen)
-    return [model_result(arrays["t"], st, initial_mean, meta, rec, subject="model", trial=i, scene="model")
-            for i, st in enumerate(np.asarray(batch.true_states)[:, :, :17])]
+    rng = np.random.default_rng(s.seed + MODEL_SEED_OFFSET + NOISE_SEED_OFFSET)
+    gaze_sd = fs.gaze_noise_deg / meta.screen.degrees_per_scene_width()
+    out = []
+    for i, st in enumerate(np.asarray(batch.true_states)[:, :, :17]):
+        t, gaze, hands = model_samples(arrays["t"], st, meta.sampling_rate_hz)
+        gaze, hands = tracker_noise(gaze, hands, rng, gaze_sd, fs.hand_noise)
+        out.append(trial_result(t, gaze, hands, initial_mean, meta, rec, subject="model", trial=i, scene="model"))
+    return out
+
+
+def trials_covariance(rows: np.ndarray) -> np.ndarray:
+    """The covariance of the trials' quantities (pairwise over the trials that have both; 0 where
+    fewer than 2 do), for the model's sampling variance of its means."""
+    ok = np.isfinite(rows)
+    k = rows.shape[1]
+    C = np.zeros((k, k))
+    for a in range(k):
+        for b in range(a, k):
+            both = ok[:, a] & ok[:, b]
+            if both.sum() >= 2:
+                C[a, b] = C[b, a] = np.cov(rows[both, a], rows[both, b])[0, 1]
+    return C
 
 
 class Evaluator:
@@ -85,11 +116,13 @@ class Evaluator:
         trials = model_trials(s, self.fs, self.rec, problem, arrays, self.meta, self.initial_mean)
         rows = statistics.trial_matrix(trials, self.order, self.initial_mean)
         stats = statistics.column_means(rows)
-        variance = np.nan_to_num(np.nanvar(rows, axis=0, ddof=1)) if len(trials) > 1 else 0 * stats
+        counts = np.isfinite(rows).sum(axis=0)
+        # the model's sampling covariance of its means (each statistic a mean over the trials that have it)
+        covariance = trials_covariance(rows) / np.sqrt(np.outer(np.maximum(counts, 1), np.maximum(counts, 1)))
         return {"theta": [float(v) for v in item["theta"]], "statistics": [None if not np.isfinite(v) else float(v) for v in stats],
                 "status": result.status, "converged": bool(result.converged), "cost": float(result.cost),
                 "fixation_order": trials[0]["fixation_order"], "time_s": time.perf_counter() - t0,
-                "trials": len(trials), "statistics_variance": [float(v) for v in variance], "U": np.asarray(result.U)}
+                "trials": len(trials), "statistics_covariance": covariance.tolist(), "U": np.asarray(result.U)}
 
 
 def data_side(data: str, s: RunSettings, rec: RecordingSettings):
@@ -135,8 +168,8 @@ def summarise(fs: FitSettings, theta_hat, V, profiles, q_min, verdicts, every, d
         xs, q = profiles[k]
         ok = verdicts[k] is None
         params[k] = {"estimate": float(theta_hat[j]) if ok else None, "standard_error": float(se[j]) if ok else None,
-                     "interval_95": [float(theta_hat[j] - 1.96 * se[j]), float(theta_hat[j] + 1.96 * se[j])] if ok else None,
-                     "profile_interval_95": est.profile_interval(xs, q, q_min) if ok else None,
+                     "interval_95": est.profile_interval(xs, q, q_min) if ok else None,
+                     "wald_interval_95": [float(theta_hat[j] - 1.96 * se[j]), float(theta_hat[j] + 1.96 * se[j])] if ok else None,
                      "bounds": list(fs.bounds[j]), "determined": ok, "message": verdicts[k],
                      "objective_minimum_at": float(theta_hat[j])}
     return {"parameters": params, "correlation": [[None if not np.isfinite(c) else float(c) for c in r] for r in corr],
@@ -149,16 +182,25 @@ def _stages(fit: Fit, fs: FitSettings, U0: np.ndarray, keep: np.ndarray):
     """Grid, refinement from its best point, the estimate's row and the Jacobian there."""
     grid = fit.run(grid_points(fs.bounds, fs.grid), U0, "grid")
     best = tuple(min(grid, key=lambda r: r["objective"])["theta"])
-    theta_hat = refine(fit, best, fs.bounds, fs.max_evaluations, fs.grid)
-    hat_row = fit.run([theta_hat], fit.plan(best), "estimate")[0]
-    return grid, theta_hat, hat_row, jacobian(fit, theta_hat, fs.bounds, fs.step, keep)
+    theta_hat = refine(fit, best, fs.bounds, fs.max_evaluations, fs.grid, U0)
+    hat_row = fit.run([theta_hat], U0, "estimate")[0]
+    G = jacobian(fit, theta_hat, fs.bounds, fs.step, keep, U0)
+    if len(fs.keys) == 1:
+        profile_crossings(fit, theta_hat, fs.bounds, U0, PROFILE_BISECTIONS)
+    return grid, theta_hat, hat_row, G
+
+
+def model_covariance(row: dict, keep: np.ndarray) -> np.ndarray:
+    """The sampling covariance of an evaluation's model statistics (kept ones): 0 for the plan
+    alone (fit.trials 0), else the covariance of its simulated trials' means."""
+    C = np.asarray(row.get("statistics_covariance") or np.zeros((keep.size, keep.size)), float)
+    return np.nan_to_num(C[np.ix_(keep, keep)]) if row["trials"] > 1 else np.zeros((int(keep.sum()),) * 2)
 
 
 def _estimate(fs, journal, grid, theta_hat, hat_row, G, L, cov_k, keep, s_data) -> dict:
-    """The sandwich covariance (with the model's own sampling variance when its statistics are means
-    of simulated trials: diagonal, the trials' variances over their number), profiles, verdicts."""
-    sim = np.array(hat_row["statistics_variance"])[keep] / max(hat_row["trials"], 1) if hat_row["trials"] > 1 else 0
-    V = est.sandwich(G, L, cov_k + np.diag(np.broadcast_to(sim, (int(keep.sum()),))))
+    """The sandwich covariance (Sigma the data's bootstrap covariance plus the model's own sampling
+    covariance when its statistics are means of simulated trials), profiles, verdicts."""
+    V = est.sandwich(G, L, cov_k + model_covariance(hat_row, keep))
     every = list(journal.rows.values())
     source = every if len(fs.keys) == 1 else grid
     pts, qs = np.array([r["theta"] for r in source]), np.array([r["objective"] for r in source])
@@ -171,7 +213,10 @@ def _estimate(fs, journal, grid, theta_hat, hat_row, G, L, cov_k, keep, s_data) 
     return report, profiles
 
 
-def run_fit(data: str, cfg: dict, specs: list[str], out: str, resume: bool = False, overwrite: bool = False, echo=print) -> dict:
+def run_fit(data: str, cfg: dict, specs: list[str], out: str, resume: bool = False, overwrite: bool = False, echo=print,
+            run_outputs: bool = True) -> dict:
+    """eyehand-fit (module docstring).  run_outputs False: DIR without run/ and comparison/ (a recovery
+    study reads fit.json alone; the two cost more than the fit's evaluations at N 40)."""
     t0 = time.perf_counter()
     s, rec, fs = run_settings(cfg), recording_settings(cfg), fit_settings(cfg, specs)
     directory = RunDirectory(out, overwrite=overwrite)
@@ -182,19 +227,24 @@ def run_fit(data: str, cfg: dict, specs: list[str], out: str, resume: bool = Fal
         s_data, cov = statistics.data_statistics(rows, subjects, rec.bootstrap, config_seed(cfg))
         keep = np.isfinite(s_data) & np.array([n.split(".")[0] in fs.statistics for n in statistics.names()])
         cov_k = cov[np.ix_(keep, keep)]
-        L = est.weight_factor(cov_k, len(results), order_first=bool(keep[0]))
         echo(f"eyehand-fit: {len(results)} trials of {len(set(subjects))} subjects{' (synthetic)' if meta.synthetic else ''}; "
              f"{int(keep.sum())} statistics; fitting {', '.join(fs.keys)}")
         journal = Journal(partial / "evaluations.jsonl", resume)
         U0 = base_plan(cfg, fs, partial, echo)
         with fit_executor(fs) as executor:
-            fit = Fit(Evaluator(cfg, fs, rec, meta, m0, order), executor, journal, s_data, keep, L, cov_k, echo)
+            fit = Fit(Evaluator(cfg, fs, rec, meta, m0, order), executor, journal, s_data, keep, None, cov_k, echo)
+            # W = (Sigma_data + Sigma_model)^-1, Sigma_model the model's sampling covariance at the start point: the
+            # variance of r = s_data - m(theta_0) when m is a mean of simulated trials (simulated moments), so that Q
+            # is ~chi-square and its profile's 3.84 rise a 95% interval
+            start = fit.run([fs.start], U0, "start")[0]
+            L = est.weight_factor(cov_k + model_covariance(start, keep), len(results), order_first=bool(keep[0]))
+            fit.set_weight(L)
             grid, theta_hat, hat_row, G = _stages(fit, fs, U0, keep)
         report, profiles = _estimate(fs, journal, grid, theta_hat, hat_row, G, L, cov_k, keep, s_data)
         report.update(data=str(data), synthetic=bool(meta.synthetic), trials=len(results), subjects=sorted(set(subjects.tolist())),
                       reference_order=order, fitted_keys=list(fs.keys), start=list(fs.start), wall_time_s=time.perf_counter() - t0,
                       method="minimum distance on the three criteria's statistics (docs/fit.md)")
-        write_outputs(staging, report, profiles, grid, cfg, fs, theta_hat, fit.plan(theta_hat), partial, data)
+        write_outputs(staging, report, profiles, grid, cfg, fs, theta_hat, fit.plan(theta_hat), partial, data, run_outputs)
         directory.publish()
     except BaseException:
         directory.discard()
@@ -206,7 +256,8 @@ def run_fit(data: str, cfg: dict, specs: list[str], out: str, resume: bool = Fal
     return report
 
 
-def write_outputs(staging: Path, report, profiles, grid, cfg, fs: FitSettings, theta_hat, U_hat, partial: Path, data):
+def write_outputs(staging: Path, report, profiles, grid, cfg, fs: FitSettings, theta_hat, U_hat, partial: Path, data,
+                  run_outputs: bool = True):
     """fit.json, fit.png, evaluations.jsonl, run/ (the estimates' plan), comparison/ (eyehand-data compare)."""
     from ..fit.plots import plot_fit
     from .data import run_compare
@@ -214,6 +265,9 @@ def write_outputs(staging: Path, report, profiles, grid, cfg, fs: FitSettings, t
 
     plot_fit(report, profiles, grid, list(fs.keys), staging / "fit.png")
     shutil.copy(partial / "evaluations.jsonl", staging / "evaluations.jsonl")
+    if not run_outputs:
+        write_json_atomic(staging / "fit.json", report)
+        return
     write_npz_atomic(partial / "estimate_plan.npz", controls=U_hat)
     c = config_mod.apply_overrides(parameter_config(cfg, fs.keys, theta_hat),
                                    {"search.enabled": False, "search.init": str(partial / "estimate_plan.npz"),

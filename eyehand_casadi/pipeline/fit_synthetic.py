@@ -25,7 +25,7 @@ from ..simulation.worlds import sample_worlds
 from .build import build
 from .context import quiet
 from .data import SYNTHETIC_TRUTH, _published
-from .fit import PLAN_SETTINGS, parameter_config
+from .fit import PLAN_SETTINGS, parameter_config, tracker_noise
 from .plan import solution_arrays, solve_plan
 from .settings import RunSettings, run_settings, scene_section
 
@@ -48,12 +48,11 @@ def _samples(t_model, states, trials: int, rate_hz: float, seed: int, gaze_noise
     frames = []
     for i, st in enumerate(states):
         t, gaze, hands = model_samples(t_model, st, rate_hz)
+        gaze, hands = tracker_noise(gaze, hands, rng, gaze_sd, hand_noise)
         cols = {"subject": f"S{i // trials + 1}", "trial": i % trials + 1, "scene": "default", "t": t,
-                "gaze_x": gaze[:, 0] + gaze_sd * rng.standard_normal(t.size),
-                "gaze_y": gaze[:, 1] + gaze_sd * rng.standard_normal(t.size)}
+                "gaze_x": gaze[:, 0], "gaze_y": gaze[:, 1]}
         for h, side in (("hand1", "left"), ("hand2", "right")):
-            xy = hands[h] + hand_noise * rng.standard_normal(hands[h].shape)
-            cols[f"{side}_x"], cols[f"{side}_y"] = xy[:, 0], xy[:, 1]
+            cols[f"{side}_x"], cols[f"{side}_y"] = hands[h][:, 0], hands[h][:, 1]
         frames.append(pd.DataFrame(cols))
     return pd.concat(frames, ignore_index=True)[list(COLUMNS)]
 
