@@ -10,11 +10,11 @@ Standard errors: the GMM sandwich V = (G'WG)^-1 G'W Sigma W G (G'WG)^-1 with G =
 central differences at the estimate (Hansen 1982; Newey and McFadden 1994, thm 3.2), exact for
 the weight actually used, whatever the shrinkage.
 
-The reported 95% interval is the profile's: the values where Q is within 3.84 of its minimum (with
+For one parameter the reported 95% interval is the profile's: the values where Q is within 3.84 of its minimum (with
 W the inverse of the whole covariance of r, the data's and the simulated model's, the criterion
 difference is ~chi-square_1: Newey and West 1987).  The sandwich's Wald interval is reported beside
 it; it linearises the statistics, which the obstacle weight's profile (steep below, flat above)
-does not allow.
+does not allow.  For two or more, the Wald interval (`reported_interval`).
 
 A parameter is `not determined` when its profile rises by less than 3.84 over its bounds (flat), its
 95% interval runs into a bound, or it correlates with another above 0.95 (`identifiability`).
@@ -98,6 +98,17 @@ def profile_interval(xs: np.ndarray, q: np.ndarray, q_min: float) -> list[float]
     return [cross(lo_i - 1, lo_i), cross(hi_i + 1, hi_i)]
 
 
+def reported_interval(xs, q, q_min, estimate: float, se: float, bounds, profile: bool) -> list[float] | None:
+    """The 95% interval reported: the profile's for one parameter (its ends bisected, runner.
+    profile_crossings); for two or more the sandwich's Wald interval, as the profile over a grid of
+    5-9 values per parameter cannot place the 3.84 crossing (measured: a 5-point grid's whole
+    profile of model.sigma_o lay above Q_min + 3.84).  None when it runs into a bound."""
+    if profile:
+        return profile_interval(xs, q, q_min)
+    lo, hi = estimate - 1.96 * se, estimate + 1.96 * se
+    return [float(lo), float(hi)] if np.isfinite(se) and bounds[0] <= lo and hi <= bounds[1] else None
+
+
 def identifiability(keys, bounds, estimate, se, corr, profiles, q_min) -> dict:
     """Per key: None when determined, else why not (see the module docstring).  The 95% interval is
     the profile's (where Q is within 3.84 of its minimum): the criterion-difference test of
@@ -112,7 +123,7 @@ def identifiability(keys, bounds, estimate, se, corr, profiles, q_min) -> dict:
         if rise < CHI2_1_95:
             why = (f"not determined: flat profile (the objective rises by {rise:.3g} < {CHI2_1_95:.2f} over "
                    f"[{lo:g}, {hi:g}]; the statistics do not depend on {key})")
-        elif profile_interval(xs, q, q_min) is None:
+        elif reported_interval(xs, q, q_min, estimate[j], se[j], bounds[j], len(keys) == 1) is None:
             why = f"not determined: the 95% interval runs into the bounds [{lo:g}, {hi:g}]"
         else:
             others = [keys[k] for k in range(len(keys)) if k != j and abs(corr[j][k]) > MAX_CORRELATION]

@@ -168,7 +168,8 @@ def summarise(fs: FitSettings, theta_hat, V, profiles, q_min, verdicts, every, d
         xs, q = profiles[k]
         ok = verdicts[k] is None
         params[k] = {"estimate": float(theta_hat[j]) if ok else None, "standard_error": float(se[j]) if ok else None,
-                     "interval_95": est.profile_interval(xs, q, q_min) if ok else None,
+                     "interval_95": est.reported_interval(xs, q, q_min, theta_hat[j], se[j], fs.bounds[j], len(fs.keys) == 1)
+                     if ok else None,
                      "wald_interval_95": [float(theta_hat[j] - 1.96 * se[j]), float(theta_hat[j] + 1.96 * se[j])] if ok else None,
                      "bounds": list(fs.bounds[j]), "determined": ok, "message": verdicts[k],
                      "objective_minimum_at": float(theta_hat[j])}
