@@ -195,6 +195,9 @@ fit:                         # eyehand-fit: parameters from behaviour (docs/fit.
   # the same measurement (simulated moments simulate the data's whole making); seeded, the same at every evaluation
   gaze_noise_deg: 0.1        # std of the gaze per sample (degrees of visual angle), white; a typical video tracker's precision
   hand_noise: 0.001          # std of each hand's x and y per sample (scene widths)
+  search: false              # false: every evaluation's DDP warm-started from the start plan (one solve) | true: the config's whole
+                             # search per evaluation (~15-20x the time), where the optimal plan changes shape with the parameter:
+                             # model.sigma_c at N 40 (docs/fit.md: warm-started, Q >= 228 everywhere on data made at 0.005; searched, 16 there)
   workers: 1                 # unused for local: local evaluations run in this process (pymovements' polars deadlocks in forked workers)
   executor: local            # where the evaluations run: local (this process) or dask (the cluster at $EYEHAND_SCHEDULER, in parallel)
 

@@ -21,6 +21,7 @@ class FitSettings:
     step: float                                 # the Jacobian's step, a fraction of each range
     gaze_noise_deg: float                       # the tracker's noise on the model's trials: gaze (degrees)
     hand_noise: float                           # and hands (scene widths)
+    search: bool                                # every evaluation by the config's search (else warm-started)
     executor: str                               # local | dask
     workers: int
     scheduler: str | None

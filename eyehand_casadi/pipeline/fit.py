@@ -99,10 +99,13 @@ class Evaluator:
     Picklable (the config mapping and typed settings, no CasADi object), so the evaluations run on
     the package's executors, dask workers included.  Each evaluation builds the problem of its
     parameters (they are constants of the CasADi functions) and solves it with the config's DDP
-    method warm-started from the plan it is given."""
+    method warm-started from the plan it is given, or (fit.search) by the config's whole search,
+    which finds a plan of another shape where the optimum changes shape with the parameter (the
+    obstacles' noise at N 40: the plans warm-started from 0.001 or 0.004 never reach the searched
+    plan at 0.005, docs/fit.md)."""
 
     def __init__(self, cfg: dict, fs: FitSettings, rec: RecordingSettings, meta, initial_mean, order: list[str]):
-        self.cfg = config_mod.apply_overrides(cfg, {**PLAN_SETTINGS, "search.enabled": False})
+        self.cfg = config_mod.apply_overrides(cfg, {**PLAN_SETTINGS, "search.enabled": fs.search})
         self.fs, self.rec, self.keys, self.meta, self.order = fs, rec, list(fs.keys), meta, list(order)
         self.initial_mean = np.asarray(initial_mean, float)
 
@@ -110,8 +113,11 @@ class Evaluator:
         t0 = time.perf_counter()
         s = run_settings(parameter_config(self.cfg, self.keys, item["theta"]))
         problem, _ = build(s, quiet, quiet)
-        name = s.solver if s.solver in METHODS else "ddp"
-        result = local_solver(s, problem, name, 0, quiet, quiet)(np.asarray(item["U0"], float))
+        if self.fs.search:
+            result = solve_plan(s, problem, quiet, quiet).result
+        else:
+            name = s.solver if s.solver in METHODS else "ddp"
+            result = local_solver(s, problem, name, 0, quiet, quiet)(np.asarray(item["U0"], float))
         arrays = solution_arrays(problem, result)
         trials = model_trials(s, self.fs, self.rec, problem, arrays, self.meta, self.initial_mean)
         rows = statistics.trial_matrix(trials, self.order, self.initial_mean)
