@@ -40,6 +40,7 @@ def main(argv=None) -> int:
     ap.add_argument("--trials", type=int, default=10)
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--keep", default=None, help="keep the data sets and fits (fit.json, evaluations.jsonl) in this directory")
     args = ap.parse_args(argv)
     truth = {k: float(v) for k, v in (t.split("=", 1) for t in args.truth)}
     cfg = load_config("configs/default.yaml", CHEAP)
@@ -48,7 +49,8 @@ def main(argv=None) -> int:
         cfg = apply_overrides(cfg, args.overrides)
     keys = [f.split("=", 1)[0] for f in args.fit]
     rows, t0 = [], time.perf_counter()
-    work = Path(tempfile.mkdtemp(prefix="fit-recovery-"))
+    work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="fit-recovery-"))
+    work.mkdir(parents=True, exist_ok=True)
     try:
         for s in range(args.sets):
             data = work / f"synthetic_set{s}"
@@ -64,7 +66,8 @@ def main(argv=None) -> int:
                 if p["determined"]
                 else f"{k} {p['message']}" for k, p in ((k, row[k]) for k in keys)) + f" ({time.perf_counter() - t0:.0f} s)", flush=True)
     finally:
-        shutil.rmtree(work, ignore_errors=True)
+        if not args.keep:
+            shutil.rmtree(work, ignore_errors=True)
     summary = {}
     for k in keys:
         if k not in truth:

@@ -53,8 +53,9 @@ class Journal:
     def add(self, row: dict, U: np.ndarray):
         row = {**row, "index": len(self.rows)}
         write_npz_atomic(self.path.parent / "plans" / f"{row['index']}.npz", controls=np.asarray(U, float))
+        line = {**row, "objective": None if not np.isfinite(row.get("objective", 0.0)) else row.get("objective")}
         with open(self.path, "a") as f:
-            f.write(json.dumps(row) + "\n")
+            f.write(json.dumps(line) + "\n")  # the start's Q is null: the weight is made from it (Fit.set_weight)
         self.rows[self.key(row["theta"])] = row
         self.plans[self.key(row["theta"])] = U
 
