@@ -57,6 +57,15 @@ def tracker_noise(gaze: np.ndarray, hands: dict, rng: np.random.Generator, gaze_
     return gaze, {h: xy + hand_sd * rng.standard_normal(xy.shape) for h, xy in hands.items()}
 
 
+def recorded_trials(t_model: np.ndarray, states, rate_hz: float, rng: np.random.Generator, gaze_sd: float,
+                    hand_sd: float):
+    """Each trial's (t, gaze, hands) as a tracker records it: the true states (N+1, 17) resampled at
+    rate_hz (`model_samples`) with `tracker_noise`, the trials in order from one stream `rng`."""
+    for st in states:
+        t, gaze, hands = model_samples(t_model, st, rate_hz)
+        yield (t, *tracker_noise(gaze, hands, rng, gaze_sd, hand_sd))
+
+
 def model_trials(s: RunSettings, fs: FitSettings, rec: RecordingSettings, problem, arrays: dict, meta,
                  initial_mean: np.ndarray) -> list[dict]:
     """The model's trials for the statistics, through the data's event analysis: its plan
@@ -71,12 +80,10 @@ def model_trials(s: RunSettings, fs: FitSettings, rec: RecordingSettings, proble
     batch = simulate_trials(problem, arrays, "feedback", worlds, workers=1, codegen=s.codegen)
     rng = np.random.default_rng(s.seed + MODEL_SEED_OFFSET + NOISE_SEED_OFFSET)
     gaze_sd = fs.gaze_noise_deg / meta.screen.degrees_per_scene_width()
-    out = []
-    for i, st in enumerate(np.asarray(batch.true_states)[:, :, :17]):
-        t, gaze, hands = model_samples(arrays["t"], st, meta.sampling_rate_hz)
-        gaze, hands = tracker_noise(gaze, hands, rng, gaze_sd, fs.hand_noise)
-        out.append(trial_result(t, gaze, hands, initial_mean, meta, rec, subject="model", trial=i, scene="model"))
-    return out
+    recorded = recorded_trials(arrays["t"], np.asarray(batch.true_states)[:, :, :17], meta.sampling_rate_hz, rng,
+                               gaze_sd, fs.hand_noise)
+    return [trial_result(t, gaze, hands, initial_mean, meta, rec, subject="model", trial=i, scene="model")
+            for i, (t, gaze, hands) in enumerate(recorded)]
 
 
 def trials_covariance(rows: np.ndarray) -> np.ndarray:

@@ -16,7 +16,6 @@ import yaml
 
 from .. import config as config_mod
 from ..io import write_json_atomic
-from ..recordings.events import model_samples
 from ..recordings.format import COLUMNS, METADATA_NAME, metadata_tree
 from ..recordings.read import write_samples
 from ..recordings.synthetic import EXAMPLE_SCREEN
@@ -25,7 +24,7 @@ from ..simulation.worlds import sample_worlds
 from .build import build
 from .context import quiet
 from .data import SYNTHETIC_TRUTH, _published
-from .fit import PLAN_SETTINGS, parameter_config, tracker_noise
+from .fit import NOISE_SEED_OFFSET, PLAN_SETTINGS, parameter_config, recorded_trials
 from .plan import solution_arrays, solve_plan
 from .settings import RunSettings, run_settings, scene_section
 
@@ -43,12 +42,10 @@ def closed_loop_states(s: RunSettings, trials: int, seed: int) -> tuple[np.ndarr
 
 def _samples(t_model, states, trials: int, rate_hz: float, seed: int, gaze_noise_deg: float, hand_noise: float):
     """The trials' samples as a tracker records them (gaze and hand noise), one frame."""
-    rng = np.random.default_rng(seed + 1_000_003)
+    rng = np.random.default_rng(seed + NOISE_SEED_OFFSET)
     gaze_sd = gaze_noise_deg / EXAMPLE_SCREEN.degrees_per_scene_width()
     frames = []
-    for i, st in enumerate(states):
-        t, gaze, hands = model_samples(t_model, st, rate_hz)
-        gaze, hands = tracker_noise(gaze, hands, rng, gaze_sd, hand_noise)
+    for i, (t, gaze, hands) in enumerate(recorded_trials(t_model, states, rate_hz, rng, gaze_sd, hand_noise)):
         cols = {"subject": f"S{i // trials + 1}", "trial": i % trials + 1, "scene": "default", "t": t,
                 "gaze_x": gaze[:, 0], "gaze_y": gaze[:, 1]}
         for h, side in (("hand1", "left"), ("hand2", "right")):

@@ -176,10 +176,16 @@ def near_optimal(problem: EyeHandProblem, search: SearchResult, within: float = 
         if key not in seen:
             seen.add(key)
             plans.append(_plan_record(search, i, best, m, leads))
-    lead_range = {}
-    for g in ("left", "right"):
-        vals = [p["gaze_lead_s"][g] for p in plans if p["gaze_lead_s"][g] is not None]
-        lead_range[g] = [min(vals), max(vals)] if vals else None
     orders = sorted({tuple(p["fixation_order"]) for p in plans})
-    return {"within": within, "plans": plans, "lead_range_s": lead_range,
+    return {"within": within, "plans": plans, "lead_range_s": lead_range([p["gaze_lead_s"] for p in plans]),
             "fixation_orders": [list(o) for o in orders]}
+
+
+def lead_range(leads: list[dict]) -> dict:
+    """Each gate's [min, max] lead over plans' leads ({"left": s, "right": s}, None where a plan
+    has no lead at that gate); None for a gate without any."""
+    out = {}
+    for g in ("left", "right"):
+        vals = [p[g] for p in leads if p[g] is not None]
+        out[g] = [min(vals), max(vals)] if vals else None
+    return out

@@ -15,7 +15,7 @@ from ..search.refine import band_indices, refine
 from ..solvers.result import SolverResult
 from .build import WorkerSolve, build, dask_executor, local_solver
 from .context import log, open_run, quiet, warn
-from .plan import NEAR_OPTIMAL, Plan, near_optimal, solution_arrays, solve_plan
+from .plan import NEAR_OPTIMAL, Plan, lead_range, near_optimal, solution_arrays, solve_plan
 from .settings import OutputSettings, RunSettings
 
 SUMMARY_METRICS = ("fixations", "fixation_order", "gaze_lead_s", "gates_passed", "terminal_error",
@@ -108,12 +108,8 @@ def _with_not_carried(near: dict, record: dict) -> dict:
     window of their own level's best), and each gate's lead range over them and the finest level's
     plans: the near-optimal band's leads, each plan at the finest level it was solved at."""
     dropped = [p for p in record["not_carried"] if p["cost_rel_best"] <= near["within"]]
-    lead_range = {}
-    for g in ("left", "right"):
-        vals = [p["gaze_lead_s"][g] for p in near["plans"]] + [p["leads_s"][g] for p in dropped]
-        vals = [v for v in vals if v is not None]
-        lead_range[g] = [min(vals), max(vals)] if vals else None
-    return {"not_carried": dropped, "lead_range_with_not_carried_s": lead_range}
+    leads = [p["gaze_lead_s"] for p in near["plans"]] + [p["leads_s"] for p in dropped]
+    return {"not_carried": dropped, "lead_range_with_not_carried_s": lead_range(leads)}
 
 
 def write_figures(out_dir: Path, output: OutputSettings, arrays: dict, metrics: dict, result: SolverResult) -> list[str]:

@@ -150,9 +150,9 @@ def gate_feedback_gains(X: np.ndarray, K: np.ndarray, fovea_radius: float) -> np
     n = G.shape[0]
     hand_gains = {hand: G[:, HAND_ROWS, hand:hand + 2].copy() for _, hand, _ in layout.GATES}
     G[:, HAND_ROWS, layout.TARGET:layout.TARGET + 2] = 0.0
-    for _, hand, pair in layout.GATES:
-        G[:, HAND_ROWS, pair[0]:pair[0] + 2] = 0.0
-        G[:, HAND_ROWS, pair[1]:pair[1] + 2] = 0.0
+    for _, _, pair in layout.GATES:
+        for i in pair:
+            G[:, HAND_ROWS, i:i + 2] = 0.0
     _gaze_follows_fixated_gates(G, X, fovea_radius)
     k = np.arange(n)
     for _, hand, pair in layout.GATES:
