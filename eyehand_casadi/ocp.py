@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from .local_models import cost_derivative_function
+
 # Names of the outputs of the combined per-stage derivative function `stage_derivatives`.
 STAGE_OUTPUTS = ("f", "l", "f_x", "f_u", "l_x", "l_u", "l_xx", "l_uu", "l_ux")
 # Second-order term of DDP: Hessian of  lam^T f(x, u) + l(x, u)  with lam = V_x of the next stage.
@@ -47,7 +49,8 @@ class OptimalControlProblem:
     `supplied` (optional) replaces CasADi's AD of f where that is impractically large: functions
     "f" (equal to f), "f_jacobian" (x, u) -> (f_x, f_u) and "f_hessian" (x, u, lam) -> (h_xx, h_uu,
     h_ux), the Hessian blocks of lam^T f.  The derivative functions and the compiled DDP iteration
-    use them; f itself stays what CasADi differentiates for the NLP.
+    use them; f itself stays what CasADi differentiates for the NLP.  "l_local" (x, u, x_bar,
+    u_bar) -> scalar, a local model of l (`local_models`), replaces CasADi's AD of l the same way.
     """
 
     f: ca.Function
@@ -217,9 +220,12 @@ def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function,
     f_x, f_u, l_x, l_u, l_xx, l_uu, l_ux; terminal lf_x, lf_xx; the Hessian blocks of
     lam^T f + l (so that DDP's second-order dynamics term never forms the 3-tensor f_xx); and the
     combined functions `stage_derivatives`, `lagrangian_hessian`, `terminal_derivatives`.
-    With `supplied` (see OptimalControlProblem), f and its derivatives are those functions.
+    With `supplied` (see OptimalControlProblem), f and its derivatives are those functions, and l's
+    derivatives those of its local model.
     """
-    if supplied:
+    supplied = supplied or {}
+    f_supplied = "f_jacobian" in supplied
+    if f_supplied:
         f = supplied["f"]
     x = _sym_like(f, 0, "x")
     u = _sym_like(f, 1, "u")
@@ -229,22 +235,19 @@ def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function,
     l_val = l(x, u)
     xf = _sym_like(lf, 0, "xN")
     lf_val = lf(xf)
-
-    l_xx, l_x = ca.hessian(l_val, x)
-    l_uu, l_u = ca.hessian(l_val, u)
-    l_ux = ca.jacobian(ca.gradient(l_val, u), x)
+    l_z, l_zz = cost_derivative_function(l, supplied.get("l_local"))(x, u)
+    l_x, l_u = l_z[:nx], l_z[nx:]
+    l_xx, l_uu, l_ux = l_zz[:nx, :nx], l_zz[nx:, nx:], l_zz[nx:, :nx]
     lf_xx, lf_x = ca.hessian(lf_val, xf)
-    if supplied:
+    if f_supplied:
         f_x, f_u = supplied["f_jacobian"](x, u)
         hf_xx, hf_uu, hf_ux = supplied["f_hessian"](x, u, lam)
-        h_xx, h_uu, h_ux = hf_xx + l_xx, hf_uu + l_uu, hf_ux + l_ux
     else:
         f_x = ca.jacobian(f_val, x)
         f_u = ca.jacobian(f_val, u)
-        lag = ca.dot(lam, f_val) + l_val
-        h_xx = ca.hessian(lag, x)[0]
-        h_uu = ca.hessian(lag, u)[0]
-        h_ux = ca.jacobian(ca.gradient(lag, u), x)
+        lag = ca.dot(lam, f_val)
+        hf_xx, hf_uu, hf_ux = ca.hessian(lag, x)[0], ca.hessian(lag, u)[0], ca.jacobian(ca.gradient(lag, u), x)
+    h_xx, h_uu, h_ux = hf_xx + l_xx, hf_uu + l_uu, hf_ux + l_ux
 
     dense = ca.densify
     fun = {}

@@ -167,6 +167,11 @@ def build_problem(params: ModelParameters, scene: Scene, N: int, belief: str = "
         f = ca.Function("belief_step", [x, u], [ca.vertcat(s_next, P_next)], ["x", "u"], ["x_next"])
     ce = certainty_equivalent
     l = ca.Function("running_cost", [x, u], [running_cost(s, P, u, rep, params, ce)], ["x", "u"], ["l"])
+    if params.gate_weight > 0:  # the gate cost's orthant evaluated, not differentiated (costs.bivariate_normal_orthant_local)
+        x_bar, u_bar = ca.SX.sym("x_bar", nx), ca.SX.sym("u_bar", layout.NU)
+        around = (x_bar[: layout.NX_MEAN], x_bar[layout.NX_MEAN:], u_bar)
+        supplied["l_local"] = ca.Function("running_cost_local", [x, u, x_bar, u_bar],
+                                          [running_cost(s, P, u, rep, params, ce, around)])
     lf = ca.Function("terminal_cost", [x], [terminal_cost(s, P, rep, params, ce)], ["x"], ["lf"])
     if correlated and not marginal:
         prior = rep.pack_covariance(scene.initial_covariance())

@@ -293,7 +293,7 @@ def test_cli_choices_are_the_solver_lists(capsys):
 # the config's schema nothing of the solvers' iterations or the simulation, and nothing below the
 # workflows knows the config's mapping (it gets typed objects, pipeline.settings).
 FLOORS = {
-    "errors": 0, "choices": 0, "io": 0, "scenes": 0, "trust": 0,
+    "errors": 0, "choices": 0, "io": 0, "scenes": 0, "trust": 0, "local_models": 0,
     "model": 1, "runs": 1, "executors": 1,
     "ocp": 2, "analysis": 2,
     "problem": 3, "guesses": 3, "codegen": 3,

@@ -102,6 +102,39 @@ def bivariate_normal_orthant(h, k, rho):
     return normal_cdf(h) * normal_cdf(k) + top * integral / (2 * math.pi)
 
 
+def _orthant_derivative_function() -> ca.Function:
+    """(h, k, rho) -> (gradient, Hessian) of Phi_2(h, k; rho) in closed form: dPhi_2/dh =
+    phi(h) Phi((k - rho h) / r), dPhi_2/dk = phi(k) Phi((h - rho k) / r), r = sqrt(1 - rho^2), and
+    dPhi_2/drho = phi_2(h, k; rho), the bivariate density (Plackett's identity); the Hessian is
+    CasADi's derivative of that gradient in three variables."""
+    z = ca.SX.sym("z", 3)
+    h, k, rho = z[0], z[1], z[2]
+    r2 = 1 - rho * rho
+    r = ca.sqrt(r2)
+    phi = lambda x: ca.exp(-0.5 * x * x) / math.sqrt(2 * math.pi)  # noqa: E731
+    grad = ca.vertcat(phi(h) * normal_cdf((k - rho * h) / r), phi(k) * normal_cdf((h - rho * k) / r),
+                      ca.exp(-(h * h - 2 * rho * h * k + k * k) / (2 * r2)) / (2 * math.pi * r))
+    return ca.Function("orthant_derivatives", [z], [grad, ca.jacobian(grad, z)])
+
+
+_ORTHANT_DERIVATIVES = _orthant_derivative_function()
+
+
+def bivariate_normal_orthant_local(h, k, rho, h0, k0, rho0):
+    """The second-order Taylor polynomial of Phi_2 (`bivariate_normal_orthant`) in (h, k, rho)
+    about (h0, k0, rho0): the value there by the quadrature, the gradient and Hessian in closed
+    form (`_orthant_derivative_function`).
+
+    Why: differentiated twice in the problem's 30 variables, the quadrature's ten nodes made the
+    gate cost ~3/4 of every DDP linearisation (the linearize kernel 2.06 ms against 0.75 ms without
+    the quadrature at N 150).  With (h0, k0, rho0) computed from a second copy of the variables
+    that is set equal to the first after differentiation, this polynomial has the orthant's value
+    and first two derivatives there, and the quadrature is not differentiated at all."""
+    d = ca.vertcat(h - h0, k - k0, rho - rho0)
+    grad, hess = _ORTHANT_DERIVATIVES(ca.vertcat(h0, k0, rho0))
+    return bivariate_normal_orthant(h0, k0, rho0) + ca.dot(grad, d) + 0.5 * ca.mtimes([d.T, hess, d])
+
+
 def _gate_cross_covariance(P, hand: int, first: int, second: int, rep: BeliefRepresentation,
                            certainty_equivalent: bool):
     """The 2 x 2 blocks (Sigma_hh, Sigma_h2 + Sigma_1h - Sigma_12) whose projections give
@@ -113,7 +146,43 @@ def _gate_cross_covariance(P, hand: int, first: int, second: int, rep: BeliefRep
     return block(hand, hand), block(hand, second) + block(first, hand) - block(first, second)
 
 
-def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_equivalent: bool = False):
+def _gate_pieces(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_equivalent: bool):
+    """Per gate and substep of `gate_cost`: (crossing mass, h, k, rho), the orthant's arguments
+    h = X / s_1, k = Y / s_2 and its correlation rho."""
+    m = max(1, int(p.obstacle_substeps))
+    element_of = dict(zip(layout.OBSTACLES, layout.ELEMENT_OF_OBSTACLE))
+    pieces = []
+    for hand_elem, a_idx, (_, hand_idx, (ia, ib)) in zip(layout.ELEMENT_OF_HAND, (0, 2), layout.GATES):
+        ea, eb = element_of[ia], element_of[ib]
+        b1, b2 = s[ia:ia + 2], s[ib:ib + 2]
+        gap = b2 - b1
+        e = gap / ca.sqrt(ca.dot(gap, gap))
+        n = ca.vertcat(-e[1], e[0])
+        centre = 0.5 * (b1 + b2)
+        target = s[layout.TARGET:layout.TARGET + 2]
+        n = n * ca.sign(ca.dot(n, target - centre))  # towards the target (constant along a plan)
+        S1 = pair_covariance(P, hand_elem, ea, rep, certainty_equivalent)
+        S2 = pair_covariance(P, hand_elem, eb, rep, certainty_equivalent)
+        s1 = ca.sqrt(ca.mtimes([e.T, S1, e]) + p.obstacle_variance)
+        s2 = ca.sqrt(ca.mtimes([e.T, S2, e]) + p.obstacle_variance)
+        sn = ca.sqrt(0.5 * (ca.mtimes([n.T, S1, n]) + ca.mtimes([n.T, S2, n])) + p.obstacle_variance)
+        S_hh, S_cross = _gate_cross_covariance(P, hand_elem, ea, eb, rep, certainty_equivalent)
+        rho = ca.mtimes([e.T, S_cross - S_hh, e]) / (s1 * s2)
+        h0 = s[hand_idx:hand_idx + 2]
+        step = a[a_idx:a_idx + 2]
+        for j in range(m):
+            start, end = h0 + (j / m) * step, h0 + ((j + 1) / m) * step
+            mass = normal_cdf(ca.dot(n, end - centre) / sn) - normal_cdf(ca.dot(n, start - centre) / sn)
+            mid = 0.5 * (start + end)
+            x1, x2 = ca.dot(e, mid - b1), ca.dot(e, b2 - mid)
+            if p.gate_margin:  # the free gap between the squares (cost.gate_margin); 0: the centres, the code unchanged
+                x1, x2 = x1 - p.gate_margin, x2 - p.gate_margin
+            pieces.append((mass, x1 / s1, x2 / s2, rho))
+    return pieces
+
+
+def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_equivalent: bool = False,
+              around=None):
     """w_gate * E[hand crosses its gate's line in this step outside the gate] (a model extension).
 
     The instruction of the experiment (section 5: "passing in between a pair of obstacles") as a
@@ -140,46 +209,32 @@ def gate_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_
     P(X >= 0, Y >= 0) is a bivariate normal orthant (`bivariate_normal_orthant`): each outcome is
     counted once.  (The sum Phi(-X/s_1) + Phi(-Y/s_2) of earlier versions counted an inverted gate,
     b2 left of b1 beyond the hand, twice: 0.529 for that unseen gate.)  The cost is an event cost, not a rate: it does not scale with tau.
+
+    `around` = (s_bar, P_bar, a_bar): the same cost with each orthant replaced by its second-order
+    Taylor polynomial in (h, k, rho) about its value at the bar point (`bivariate_normal_orthant_local`):
+    equal to the cost, with equal first and second derivatives in (s, P, a), where the bar point is
+    the point itself.  The derivatives the solvers use come from it (`running_cost`).
     """
-    m = max(1, int(p.obstacle_substeps))
-    total = 0
-    element_of = dict(zip(layout.OBSTACLES, layout.ELEMENT_OF_OBSTACLE))
-    for hand_elem, a_idx, (_, hand_idx, (ia, ib)) in zip(layout.ELEMENT_OF_HAND, (0, 2), layout.GATES):
-        ea, eb = element_of[ia], element_of[ib]
-        b1, b2 = s[ia:ia + 2], s[ib:ib + 2]
-        gap = b2 - b1
-        e = gap / ca.sqrt(ca.dot(gap, gap))
-        n = ca.vertcat(-e[1], e[0])
-        centre = 0.5 * (b1 + b2)
-        target = s[layout.TARGET:layout.TARGET + 2]
-        n = n * ca.sign(ca.dot(n, target - centre))  # towards the target (constant along a plan)
-        S1 = pair_covariance(P, hand_elem, ea, rep, certainty_equivalent)
-        S2 = pair_covariance(P, hand_elem, eb, rep, certainty_equivalent)
-        s1 = ca.sqrt(ca.mtimes([e.T, S1, e]) + p.obstacle_variance)
-        s2 = ca.sqrt(ca.mtimes([e.T, S2, e]) + p.obstacle_variance)
-        sn = ca.sqrt(0.5 * (ca.mtimes([n.T, S1, n]) + ca.mtimes([n.T, S2, n])) + p.obstacle_variance)
-        S_hh, S_cross = _gate_cross_covariance(P, hand_elem, ea, eb, rep, certainty_equivalent)
-        rho = ca.mtimes([e.T, S_cross - S_hh, e]) / (s1 * s2)
-        h0 = s[hand_idx:hand_idx + 2]
-        step = a[a_idx:a_idx + 2]
-        for j in range(m):
-            start, end = h0 + (j / m) * step, h0 + ((j + 1) / m) * step
-            mass = normal_cdf(ca.dot(n, end - centre) / sn) - normal_cdf(ca.dot(n, start - centre) / sn)
-            mid = 0.5 * (start + end)
-            x1, x2 = ca.dot(e, mid - b1), ca.dot(e, b2 - mid)
-            if p.gate_margin:  # the free gap between the squares (cost.gate_margin); 0: the centres, the code unchanged
-                x1, x2 = x1 - p.gate_margin, x2 - p.gate_margin
-            outside = 1 - bivariate_normal_orthant(x1 / s1, x2 / s2, rho)
-            total = total + mass * outside
+    pieces = _gate_pieces(s, P, a, rep, p, certainty_equivalent)
+    if around is None:
+        total = sum(mass * (1 - bivariate_normal_orthant(h, k, rho)) for mass, h, k, rho in pieces)
+    else:
+        at = _gate_pieces(*around, rep, p, certainty_equivalent)
+        total = sum(mass * (1 - bivariate_normal_orthant_local(h, k, rho, h0, k0, rho0))
+                    for (mass, h, k, rho), (_, h0, k0, rho0) in zip(pieces, at))
     return p.gate_weight * total
 
 
-def running_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_equivalent: bool = False):
+def running_cost(s, P, a, rep: BeliefRepresentation, p: ModelParameters, certainty_equivalent: bool = False,
+                 around=None):
     """Eq. 9 (as a cost to minimise) in expectation under the belief (eq. 1), plus the gate cost
-    (`gate_cost`, 0 when gate_weight is 0); at the means alone under certainty equivalence."""
+    (`gate_cost`, 0 when gate_weight is 0); at the means alone under certainty equivalence.
+
+    `around` = (s_bar, P_bar, a_bar): the local model whose value and first two derivatives at
+    the bar point equal the cost's (`gate_cost`); the problem differentiates it (problem.build_problem)."""
     cost = action_cost(a, p) + obstacle_cost(s, P, a, rep, p, certainty_equivalent)
     if p.gate_weight > 0:
-        cost = cost + gate_cost(s, P, a, rep, p, certainty_equivalent)
+        cost = cost + gate_cost(s, P, a, rep, p, certainty_equivalent, around)
     return cost
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from ..local_models import cost_derivative_function
 from .common import METHODS, REGULARIZATIONS
 
 
@@ -143,27 +144,27 @@ def iteration_kernels(problem, method: str = "ddp", regularization: str = "quu",
         return None
     f, l, lf = sx
     nx, nu = problem.nx, problem.nu
-    kern, lay, data = _linearize_kernel(f, l, nx, nu, method)
+    kern, lay, data = _linearize_kernel(f, l, nx, nu, method, problem.supplied.get("l_local"))
     kern["sweep_step"] = _sweep_kernel(lay, data, regularization, value_update, fold_constants)
     kern["terminal"] = _terminal_kernel(lf, nx)
     kern["rollout_step"] = _rollout_kernel(f, l, nx, nu)
     return kern, lay
 
 
-def _linearize_kernel(f, l, nx, nu, method):
-    """The `linearize` kernel (x, u) -> (f, d), the layout of d, and d as SX of (x, u)."""
+def _linearize_kernel(f, l, nx, nu, method, l_local=None):
+    """The `linearize` kernel (x, u) -> (f, d), the layout of d, and d as SX of (x, u); l's
+    derivatives through its local model `l_local` when the problem supplies one."""
     kern = {}
     x = ca.SX.sym("x", nx)
     u = ca.SX.sym("u", nu)
     z = ca.vertcat(x, u)
     f_val = f(x, u)
-    l_val = l(x, u)
     F = ca.jacobian(f_val, z)
-    l_z = ca.densify(ca.gradient(l_val, z))
-    H_l = ca.tril(ca.hessian(l_val, z)[0])
+    l_z, l_zz = cost_derivative_function(l, l_local)(x, u)
+    H_l = ca.tril(l_zz)
     if method == "ddp":
         lam = ca.SX.sym("lam", nx)
-        H_lag = ca.tril(ca.hessian(ca.dot(lam, f_val) + l_val, z)[0])
+        H_lag = ca.tril(ca.hessian(ca.dot(lam, f_val), z)[0])  # l's part is constant in lam: T does not see it
         sp_H = H_lag.sparsity().unite(H_l.sparsity())
         T = ca.jacobian(_nz(ca.project(H_lag, sp_H)), lam)  # constant in lam: h_zz is linear in lam
         sp_T, T_nz = T.sparsity(), _nz(T)
@@ -306,10 +307,9 @@ def _dense_linearize(problem, method: str, l) -> tuple[ca.Function, KernelLayout
     nx, nu = problem.nx, problem.nu
     nz = nx + nu
     xs_, us_ = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
-    lv = l(xs_, us_)
-    zs_ = ca.vertcat(xs_, us_)
-    H_l = ca.tril(ca.hessian(lv, zs_)[0])
-    cost_derivatives = ca.Function("cost_derivatives", [xs_, us_], [ca.densify(ca.gradient(lv, zs_)), _nz(H_l)])
+    l_z, l_zz = cost_derivative_function(l, problem.supplied.get("l_local"))(xs_, us_)
+    H_l = ca.tril(l_zz)
+    cost_derivatives = ca.Function("cost_derivatives", [xs_, us_], [l_z, _nz(H_l)])
     M = ca.MX
     x, u = M.sym("x", nx), M.sym("u", nu)
     F = ca.densify(ca.horzcat(*f_jac(x, u)))  # dense (column-major) for the driver's F^T V'xx F

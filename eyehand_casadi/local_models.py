@@ -1,0 +1,29 @@
+"""Derivatives of a stage cost through a local model of it (CasADi SX; knows nothing of the model).
+
+A stage cost l(x, u) may contain a part that is cheap to evaluate but expensive to differentiate
+twice in all of (x, u): a quadrature whose nodes each depend on every variable the part does.  A
+local model l_local(x, u, x_bar, u_bar) -- equal to l, with equal gradient and Hessian in (x, u),
+where (x_bar, u_bar) = (x, u) -- can evaluate that part at the bar point and carry its known
+derivatives as a Taylor polynomial, so that automatic differentiation never enters it.
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+
+def cost_derivative_function(l: ca.Function, l_local: ca.Function | None = None) -> ca.Function:
+    """(x, u) -> (l_z, l_zz): the gradient and Hessian of l in z = (x, u), symbolic (SX).
+
+    With `l_local` (x, u, x_bar, u_bar) -> scalar: CasADi's AD of l_local in (x, u), then
+    (x_bar, u_bar) set to (x, u), i.e. the derivatives of l at the point when l_local is a local
+    model of l there (module docstring); without it, CasADi's AD of l itself."""
+    x = ca.SX.sym("x", l.size1_in(0))
+    u = ca.SX.sym("u", l.size1_in(1))
+    z = ca.vertcat(x, u)
+    if l_local is None:
+        H, g = ca.hessian(l(x, u), z)
+    else:
+        x_bar, u_bar = ca.SX.sym("x_bar", x.numel()), ca.SX.sym("u_bar", u.numel())
+        H, g = ca.hessian(l_local(x, u, x_bar, u_bar), z)
+        H, g = ca.substitute([H, g], [x_bar, u_bar], [x, u])
+    return ca.Function("cost_derivatives", [x, u], [ca.densify(g), H], ["x", "u"], ["l_z", "l_zz"])
