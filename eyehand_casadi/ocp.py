@@ -73,17 +73,15 @@ class OptimalControlProblem:
         if int(self.N) < 1:
             raise ValueError(f"N must be >= 1, got {self.N}")
         self.N = int(self.N)
-        if not self.functions:
-            self.functions = derivative_functions(self.f, self.l, self.lf, self.supplied)
-            self.functions.update(batched_functions(self.functions, self.N))
+        self.functions = StageFunctions(self.functions or derivative_functions(self.f, self.l, self.lf, self.supplied),
+                                        self.N)
         # The buffered evaluators of `_call`, one per function name, built on first use (they
         # hold CasADi buffers, which do not pickle: dropped by __getstate__).
         self._evaluators: dict[str, _BufferedCall] = {}
 
     def use_functions(self, replacements: dict[str, ca.Function]):
-        """Swap in other versions (e.g. compiled) of per-stage functions and rebuild the batched ones."""
-        self.functions.update(replacements)
-        self.functions.update(batched_functions(self.functions, self.N))
+        """Swap in other versions (e.g. compiled) of per-stage functions; the batched ones follow."""
+        self.functions.replace(replacements)
 
     # --- numpy evaluation -------------------------------------------------------------
     # Every method below evaluates one CasADi function through Function.buffer(): inputs and
@@ -275,23 +273,57 @@ def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function,
     return fun
 
 
+MAPPED = ("stage_derivatives", "lagrangian_hessian", "l", "f", "f_x", "f_u", "l_x", "l_u", "l_xx", "l_uu", "l_ux")
+
+
+def batched_function(fun: dict[str, ca.Function], key: str, N: int) -> ca.Function:
+    """One batch of the per-stage functions over N stages: `NAME_map` (serial: one call loops over
+    the stages in C, or in CasADi's virtual machine) for NAME in MAPPED, or `rollout` (mapaccum of
+    f with the stage costs, for the forward pass).  Works on symbolic and compiled (external)
+    functions alike; KeyError for any other key."""
+    if key == "rollout":
+        nx, nu = fun["f"].size1_in(0), fun["f"].size1_in(1)
+        xs, us = ca.MX.sym("x", nx), ca.MX.sym("u", nu)
+        step = ca.Function("rollout_step", [xs, us], [fun["f"](xs, us), fun["l"](xs, us)])
+        acc = step.mapaccum("rollout_acc", N)
+        X0, Us = ca.MX.sym("x0", nx), ca.MX.sym("U", nu, N)
+        Xn, L = acc(X0, Us)
+        return ca.Function("rollout", [X0, Us], [Xn, L, fun["lf"](Xn[:, -1])], ["x0", "U"], ["X", "L", "lf"])
+    name = key[:-len("_map")] if key.endswith("_map") else None
+    if name not in MAPPED or name not in fun:
+        raise KeyError(key)
+    return fun[name].map(key, "serial", N, [], [])
+
+
 def batched_functions(fun: dict[str, ca.Function], N: int) -> dict[str, ca.Function]:
-    """Maps of the per-stage functions over N stages (`*_map`, serial: one call loops over the
-    stages in C, or in CasADi's virtual machine) and a `rollout` (mapaccum of f with the stage
-    costs) for the forward pass.  Works on symbolic and compiled (external) functions alike."""
-    out = {}
-    out["stage_derivatives_map"] = fun["stage_derivatives"].map("stage_derivatives_map", "serial", N, [], [])
-    out["lagrangian_hessian_map"] = fun["lagrangian_hessian"].map("lagrangian_hessian_map", "serial", N, [], [])
-    out["l_map"] = fun["l"].map("l_map", "serial", N, [], [])
-    # Every single stage function too (f_x_map, l_uu_map, ...): one call for a whole trajectory.
-    for name in ("f", "f_x", "f_u", "l_x", "l_u", "l_xx", "l_uu", "l_ux"):
-        if name in fun:
-            out[f"{name}_map"] = fun[name].map(f"{name}_map", "serial", N, [], [])
-    nx, nu = fun["f"].size1_in(0), fun["f"].size1_in(1)
-    xs, us = ca.MX.sym("x", nx), ca.MX.sym("u", nu)
-    step = ca.Function("rollout_step", [xs, us], [fun["f"](xs, us), fun["l"](xs, us)])
-    acc = step.mapaccum("rollout_acc", N)
-    X0, Us = ca.MX.sym("x0", nx), ca.MX.sym("U", nu, N)
-    Xn, L = acc(X0, Us)
-    out["rollout"] = ca.Function("rollout", [X0, Us], [Xn, L, fun["lf"](Xn[:, -1])], ["x0", "U"], ["X", "L", "lf"])
-    return out
+    """Every batch of `batched_function` that `fun` has the per-stage functions for."""
+    keys = [f"{name}_map" for name in MAPPED if name in fun] + ["rollout"]
+    return {key: batched_function(fun, key, N) for key in keys}
+
+
+class StageFunctions(dict):
+    """The per-stage functions by name; their batches over N stages (`batched_function`) are
+    built on first use and dropped when the per-stage functions are replaced.  Why lazily: every
+    problem is built symbolic and its compiled functions swapped in at once, and each set of the
+    twelve maps cost ~0.06 s, paid twice per problem (the search's and each refinement level's)."""
+
+    def __init__(self, functions: dict[str, ca.Function], N: int):
+        super().__init__(functions)
+        self.N = N
+
+    def __missing__(self, key: str) -> ca.Function:
+        self[key] = fn = batched_function(self, key, self.N)
+        return fn
+
+    def replace(self, replacements: dict[str, ca.Function]):
+        self.update(replacements)
+        for key in [k for k in self if _batched(k) and k not in replacements]:
+            del self[key]
+
+    def per_stage(self) -> dict[str, ca.Function]:
+        """The per-stage functions alone (for a problem over another N)."""
+        return {k: fn for k, fn in self.items() if not _batched(k)}
+
+
+def _batched(key: str) -> bool:
+    return key == "rollout" or key.endswith("_map")

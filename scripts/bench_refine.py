@@ -40,10 +40,11 @@ from eyehand_casadi.search import (Search, SearchOptions, SearchResult, StartRun
 from eyehand_casadi.search.refine import band_indices, plan_numbers, refine, resample_controls  # noqa: E402
 
 
-# today's single-step search (main before issue 22's speed change): no refinement, and stage 3's pattern
-# steps down to one search step (also the default's; stated so that a variant changing them is compared
-# with the same single-step search)
+# today's single-step search (main before issue 22's speed changes): no refinement, stage 3's pattern
+# steps down to one search step and the timing of the 2 best plans (stated, not taken from the config, so
+# that every variant is compared with the same single-step search)
 SINGLE_STEPS = "search.refine_steps_s=[0.32, 0.16, 0.08, 0.04, 0.02]"
+SINGLE_PLANS = "search.refine_plans=2"
 
 
 def quiet(*_a, **_k):
@@ -179,7 +180,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     base = config_mod.load_config(args.config, args.set + ["solver.verbose=0"])
-    variants = [("single", ["horizon.refine_levels=0", SINGLE_STEPS]), ("default", [])]
+    variants = [("single", ["horizon.refine_levels=0", SINGLE_STEPS, SINGLE_PLANS]), ("default", [])]
     variants += [(n, s.split(";")) for n, s in args.variant]
     levels_by_cfg, report = {}, {"load_start": load(), "variants": {}}
     print(f"load average at the start: {report['load_start']}")

@@ -3,6 +3,7 @@ import json
 import os
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -164,3 +165,20 @@ def test_pipeline_reports_cached_build(default_cfg, tmp_path, monkeypatch):
     iteration_lines = [m for m in lines if m.startswith("compiled DDP iteration")]
     assert "built in" in iteration_lines[0] and iteration_lines[1].endswith("cached")
     assert os.path.exists(info2.library)
+
+
+def test_batched_functions_follow_replaced_stage_functions():
+    """The batches over N stages are built on first use from the per-stage functions in place then,
+    and rebuilt after use_functions replaces those (a stale map would evaluate the old functions)."""
+    from problems import nonconvex_problem
+
+    ocp = nonconvex_problem(0.5)
+    X, U = np.full((ocp.N, 1), 0.5), np.full((ocp.N, 1), 0.3)
+    before = np.array(ocp.functions["l_map"](X.T, U.T)).ravel()
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    ocp.use_functions({"l": ca.Function("l", [x, u], [2 * (0.1 * x[0] ** 2 + (u[0] ** 2 - 1) ** 2)])})
+    after = np.array(ocp.functions["l_map"](X.T, U.T)).ravel()
+    assert np.allclose(after, 2 * before) and before.shape == (ocp.N,)
+    assert "l_map" not in ocp.functions.per_stage() and "l" in ocp.functions.per_stage()
+    with pytest.raises(KeyError):
+        ocp.functions["no_such_map"]

@@ -140,7 +140,10 @@ search:                      # the outer search for the task's optimum (README, 
     - [straight, straight]
     - [left, right]
     - [right, left]
-  refine_plans: 2            # stage 3: the jump times of this many best plans (one per order and routes) are optimised
+  refine_plans: 1            # stage 3: the jump times of this many best plans (one per order and routes) are optimised.
+                             # Was 2: on 23 scenes (12 shipped, default, 10 random) the second plan's pattern search never gave the
+                             # reported result (22 the same plan to every digit, one another member of the band, -0.004 %), and cost
+                             # ~1/5 of the whole default (docs/convergence.md)
   refine_steps_s: [0.32, 0.16, 0.08, 0.04]  # stage 3: pattern-search steps of a jump time, coarse to fine. Was [..., 0.02]: a step of
                              # one search step tunes the step-quantised timing that the refinement (horizon.refine_levels) re-optimises;
                              # without it the default scene's refined result is the same (docs/convergence.md); without 0.04 too,

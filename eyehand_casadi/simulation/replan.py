@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..codegen import CodegenOptions
-from ..ocp import OptimalControlProblem, batched_functions
+from ..ocp import OptimalControlProblem
 from ..problem import EyeHandProblem
 from ..solvers.common import DDPOptions
 from ..solvers.ddp import DDPSolver
@@ -22,8 +22,7 @@ def horizon_problem(problem: EyeHandProblem, N_remaining: int, x0: np.ndarray | 
     """The problem's OCP over the last N_remaining steps (the same f, l, lf: the costs do not depend
     on time), its per-stage (possibly compiled) functions reused."""
     ocp = problem.ocp
-    functions = dict(ocp.functions)
-    functions.update(batched_functions(functions, N_remaining))
+    functions = ocp.functions.per_stage()  # their batches over N_remaining built on first use
     return OptimalControlProblem(ocp.f, ocp.l, ocp.lf, ocp.x0 if x0 is None else x0, N_remaining,
                                  name=ocp.name, state_names=ocp.state_names, control_names=ocp.control_names,
                                  functions=functions, supplied=ocp.supplied)
