@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from eyehand_casadi.config import ConfigError
-from eyehand_casadi.sweep.reporting import SHORT, fmt, lead_text, markdown_table, sweep_runs
+from eyehand_casadi.sweep.reporting import SHORT, fmt, lead_text, markdown_table, step_note, sweep_runs
 
 from .geometry import gate_fixation_distances, gate_half_widths, hand_path_length
 
@@ -111,8 +111,7 @@ def regimes_report(out: Path) -> tuple[str, list[dict], list, dict]:
         table_rows.append(r)
         entries.append((f"{name}\n{r['fixation_order']}  pursuit {r['pursuit_fraction']:.2f}", arrays, summary))
     regimes = [r for r in table_rows if r["regime"] in REGIMES]
-    cfg = cells[-1][1]
     note = (f"{sum(r['reproduced'] for r in regimes)} of {len(regimes)} regimes show what the paper describes "
-            f"(rule in `our test`); tau = {cfg['horizon']['tau']} s, N = {cfg['horizon']['N']}.")
+            f"(rule in `our test`); {step_note(cells)}.")
     csv_rows = [{k: v for k, v in r.items() if k not in ("leads", "speeds")} for r in table_rows]
     return markdown_table(table_rows, REGIME_COLUMNS) + "\n" + note + "\n", csv_rows, entries, {}

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from eyehand_casadi.sweep.reporting import SHORT, lead_text, markdown_table, sweep_runs
+from eyehand_casadi.sweep.reporting import SHORT, lead_text, markdown_table, step_note, sweep_runs
 
 from .geometry import expected_order, gate_fixation_distances, gate_half_widths
 
@@ -55,10 +55,9 @@ def scenes_report(out: Path) -> tuple[str, list[dict], list, dict]:
         lf, ls = lead_text(row["lead_first_s"]), lead_text(row["lead_second_s"])
         title = f"{name.split('_', 1)[0]} {name.split('_', 1)[-1].replace('_', ' ')}\n{row['fixation_order']}  lead {lf}/{ls} ms"
         entries.append((title, arrays, summary))
-    cfg = cells[-1][1]
     note = (f"{sum(r['order_as_expected'] for r in rows)} of {len(rows)} scenes fixate in the expected order, "
             f"{sum(r['fixations_between'] for r in rows)} of {len(rows)} between each gate's obstacles; "
-            f"tau = {cfg['horizon']['tau']} s, N = {cfg['horizon']['N']}.")
+            f"{step_note(cells)}.")
     gallery = {"suptitle": "the 12 scenes: hands (blue left, red right), gaze (dashed), fixations numbered; "
                "lead = gaze leaves a gate before its hand passes (1st/2nd gate)"}
     return markdown_table(rows, SCENE_COLUMNS) + "\n" + note + "\n", rows, entries, gallery

@@ -83,6 +83,29 @@ def lead_text(v) -> str:
     return "-" if v is None else f"{1000 * v:.0f}"
 
 
+def step_note(cells: list) -> str:
+    """The time steps behind a report's rows, from each cell's summary.json: "tau = T s, N = n" when
+    no cell was refined, else the search's step and the steps the reported plans are at (`tau`,
+    `N`; the search's in `discretisation`: eyehand-solve refines the search's plans,
+    docs/convergence.md), how many cells are at each, and how many met the refinement's rule."""
+    steps, searched, converged, refined = {}, {}, 0, 0
+    for _, _, summary, _ in cells:
+        step, record = (summary["tau"], summary["N"]), summary.get("discretisation")
+        steps[step] = steps.get(step, 0) + 1
+        if record:
+            refined += 1
+            converged += bool(record.get("converged"))
+            searched[(record["search_tau"], record["search_N"])] = True
+        else:
+            searched[step] = True
+    if not refined:
+        return ", ".join(f"tau = {t} s, N = {n}" for t, n in steps)
+    search = ", ".join(f"tau {t} s (N {n})" for t, n in searched)
+    at = ", ".join(f"tau {t} s (N {n}) in {k}" for (t, n), k in sorted(steps.items(), reverse=True))
+    return (f"searched at {search}, the reported plans refined in the step (docs/convergence.md) to {at} "
+            f"of {len(cells)} cells; the refinement's stopping rule met in {converged} of {refined}")
+
+
 def markdown_table(rows: list[dict], columns: list[tuple[str, str, int]]) -> str:
     """columns: (key, header, digits)."""
     lines = ["| " + " | ".join(h for _, h, _ in columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
