@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from eyehand_casadi.model import layout
-from eyehand_casadi.sweep.reporting import Report, markdown_table, sweep_runs
+from eyehand_casadi.sweep.reporting import Report, markdown_table, step_note, sweep_runs
 
 
 GATE_OBSTACLES = {"left": (0, 1), "right": (2, 3)}  # indices into layout.OBSTACLES and ELEMENT_OF_OBSTACLE
@@ -64,4 +64,5 @@ def correlated_report(out: Path) -> Report:
     cells = sweep_runs(out)
     rows = [correlated_row(name, summary, arrays) for name, _, summary, arrays in cells]
     figures = {f"correlated_{name}": (arrays, summary) for name, _, summary, arrays in cells}
-    return Report(markdown_table(rows, CORRELATED_COLUMNS), rows, figures=figures, json_rows=rows)
+    note = f"The time steps: {step_note(cells)}.\n"
+    return Report(markdown_table(rows, CORRELATED_COLUMNS) + "\n" + note, rows, figures=figures, json_rows=rows)

@@ -308,7 +308,8 @@ def test_the_correlated_report_s_rows_are_what_its_cells_files_say(client, cheap
                 np.sqrt(max(after[var.index("var_target_x")], after[var.index("var_target_y")])), rel=1e-12)
     assert gate_fixations >= 2  # the places and stds were compared, not skipped
     md = (out / "correlated.md").read_text()
-    assert [line.split(" | ")[0] for line in md.splitlines()[2:]] == ["| narrow", "| wide"]
+    assert [line.split(" | ")[0] for line in md.splitlines()[2:4]] == ["| narrow", "| wide"]
+    assert md.splitlines()[4:] == ["", "The time steps: tau = 0.075 s, N = 40."]  # refine_levels 0: the cells' own step
     assert page.read_text() == f"x\n<!-- correlated-table:begin -->\n{md}<!-- correlated-table:end -->\ny\n"
     for d in (out, tmp_path / "docs" / "figures"):
         assert all((d / f"correlated_{c}.png").stat().st_size > 0 for c in ("narrow", "wide"))
