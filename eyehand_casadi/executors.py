@@ -175,9 +175,13 @@ class LocalExecutor:
         return [done[i] for i in range(len(items))]
 
     def close(self):
-        for p in self._procs:
-            if p.is_alive():
-                self._jobs.put(None)
+        # One sentinel per worker, whether alive or not, put before any is checked: with
+        # `if p.is_alive(): put(None)` per worker in turn, the first worker's sentinel could be taken
+        # by the second, which then exited before its own check, so no sentinel was put for it and
+        # the first waited in jobs.get until the join's 5 s ran out and it was terminated (measured:
+        # in 2 of 6 default solves, a 5 s stall in a 10 s job).  Leftover sentinels are never read.
+        for _ in self._procs:
+            self._jobs.put(None)
         for p in self._procs:
             p.join(timeout=5)
             if p.is_alive():

@@ -110,3 +110,30 @@ def test_duplicate_starts_are_solved_once(default_cfg, problem):
         search.solve(starts)  # a later stage offering the same starts again solves nothing
     assert len(calls) == len(starts) == len(search.results)
     assert all(not np.array_equal(a, b) for i, a in enumerate(calls) for b in calls[i + 1:])
+
+
+def _square(x):
+    return x * x
+
+
+def test_local_executor_workers_each_end_on_their_own_sentinel():
+    """close() gives every worker a sentinel before it looks at any: none is left waiting, to be
+    terminated (exit code -SIGTERM) after the join's timeout.  The race of the old close (a sentinel
+    per worker found alive, in turn) is made certain here by a slow is_alive: the first sentinel
+    is taken by the idle worker holding the queue's read lock, which exits before its own check,
+    so the other got none (a 5 s stall in 2 of 6 default solves)."""
+    import time as _time
+
+    from eyehand_casadi.executors import LocalExecutor
+
+    codes = []
+    for _ in range(5):  # which worker holds the read lock varies: each round catches the old race half the time
+        ex = LocalExecutor(2)
+        assert ex.map(_square, [1, 2, 3, 4, 5]) == [1, 4, 9, 16, 25]
+        procs = list(ex._procs)
+        for p in procs:
+            fast = p.is_alive
+            p.is_alive = lambda fast=fast: (_time.sleep(0.3), fast())[1]
+        ex.close()
+        codes += [p.exitcode for p in procs]
+    assert codes == [0] * 10
