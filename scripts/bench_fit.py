@@ -8,6 +8,7 @@ the two (the same evaluations, in another order of arrival).
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import tempfile
 import time
@@ -36,8 +37,8 @@ def main(argv=None) -> int:
     try:
         for w in args.workers:
             with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-                cfg = apply_overrides(load_config("configs/default.yaml", CHEAP),
-                                      {"fit.grid": args.grid, "fit.executor": "dask", "fit.scheduler": cluster.scheduler_address})
+                os.environ["EYEHAND_SCHEDULER"] = cluster.scheduler_address  # never a config key (docs/security.md)
+                cfg = apply_overrides(load_config("configs/default.yaml", CHEAP), {"fit.grid": args.grid, "fit.executor": "dask"})
                 t0 = time.perf_counter()
                 rep = run_fit("examples/synthetic_subjects", cfg, specs, str(work / f"w{w}"), echo=lambda m: None)
                 times[w] = time.perf_counter() - t0

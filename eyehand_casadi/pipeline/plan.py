@@ -108,7 +108,8 @@ def _warm_started(s: RunSettings, problem: EyeHandProblem, echo) -> tuple[Solver
 
 def _searched(s: RunSettings, problem: EyeHandProblem, echo, warn) -> tuple[SolverResult, Start, dict, SearchResult]:
     """The search's best plan, and the summary fields of its starts (and surrogate)."""
-    echo(f"search: schedules, hand routes, then the timing of the best {s.search.options.refine_plans} plans; "
+    n = s.search.options.refine_plans
+    echo(f"search: schedules, hand routes, then the timing of the best {'plan' if n == 1 else f'{n} plans'}; "
          f"solver {s.solver}")
     search = search_plans(s, problem, echo, warn, s.search.init_controls)
     result, start = search.result, search.start
