@@ -39,7 +39,7 @@ def check(path: str, sets: list[str], out: Path) -> dict:
            "gates_passed": s["gates_passed"], "cost_search": first.get("cost"), "cost_refined": s["cost"],
            "leads_search": first.get("leads_s"), "leads_refined": {g: v["lead_s"] for g, v in s["gaze_lead_s"].items()},
            "cost_error_rel": d.get("cost_error_rel"), "band_leads": s["near_optimal"]["lead_range_s"],
-           "tau": s["tau"], "plans_per_level": [lv["plans"] for lv in d["levels"]]}
+           "tau": s["tau"], "N": s["N"], "plans_per_level": [lv["plans"] for lv in d["levels"]]}
     row["ok"] = row["order_search"] == row["order_refined"] and all(row["gates_passed"].values())
     return row
 

@@ -42,6 +42,20 @@ def plan_facts(problem, result) -> dict:
             "arrives_s": {g: v["hand_passes_s"] for g, v in m["gaze_lead_s"].items()}}
 
 
+def dense_search(s, problem, solve, n_starts: int) -> tuple[Search, int]:
+    """The dense random search at the settings' step: `n_starts` random starts (drawn with the
+    config's seed) solved by `solve`, then the timing of its REFINE_DENSE best plans (one per order
+    and routes) refined like the search's own.  Returns the search (every plan solved) and how many
+    of the random starts converged.  scripts/check_dense_refined.py refines its best plans further."""
+    with StartRunner(solve, s.search.execution.workers) as runner:
+        search = Search(problem, s.search.options, runner, echo=_quiet)
+        search.solve(random_starts(problem, s.search.options, np.random.default_rng(s.seed), n_starts), report=False)
+        n_converged = int(sum(r.converged for r in search.results))
+        for i in distinct_best(search, REFINE_DENSE):
+            search.refine_timing(i)
+    return search, n_converged
+
+
 def check_scene(cfg: dict, n_starts: int) -> dict:
     """The search and the dense search on the scene of `cfg` (module docstring), the random starts
     drawn with the config's seed."""
@@ -52,12 +66,7 @@ def check_scene(cfg: dict, n_starts: int) -> dict:
     ours = search_plans(s, problem, _quiet, _quiet)  # the config's search as eyehand-solve runs it
     t_ours = time.perf_counter() - t0
     t0 = time.perf_counter()
-    with StartRunner(solve, s.search.execution.workers) as runner:
-        search = Search(problem, s.search.options, runner, echo=_quiet)
-        search.solve(random_starts(problem, s.search.options, np.random.default_rng(s.seed), n_starts), report=False)
-        n_converged = int(sum(r.converged for r in search.results))
-        for i in distinct_best(search, REFINE_DENSE):
-            search.refine_timing(i)
+    search, n_converged = dense_search(s, problem, solve, n_starts)
     t_dense = time.perf_counter() - t0
     dense = search.results
     facts = plan_facts(problem, ours.result)

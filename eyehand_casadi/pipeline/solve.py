@@ -62,6 +62,19 @@ def plan_arrays(s: RunSettings, problem: EyeHandProblem, result: SolverResult) -
     return arrays
 
 
+def level_solver(s: RunSettings, executor=None, warn=warn):
+    """search.refine's `level_solver` for the settings `s`: (tau, N) -> the problem at that step
+    and its local solver (in this process, or a WorkerSolve twin when the starts run on a dask
+    `executor`)."""
+    def solver_at(tau: float, N: int):
+        fine_settings = s.with_horizon(tau, N)
+        fine, _ = build(fine_settings, quiet, warn)
+        return fine, (local_solver(fine_settings, fine, s.solver, 0, quiet, warn) if executor is None
+                      else WorkerSolve(fine_settings, s.solver))
+
+    return solver_at
+
+
 def refine_plan(s: RunSettings, problem: EyeHandProblem, plan: Plan, echo=log,
                 warn=warn) -> tuple[RunSettings, EyeHandProblem, Plan]:
     """The search's best plan and near-optimal band refined to convergence in the step
@@ -72,18 +85,12 @@ def refine_plan(s: RunSettings, problem: EyeHandProblem, plan: Plan, echo=log,
     if plan.search is None or s.refine.max_levels == 0:
         return s, problem, plan
     executor = dask_executor("search", s.search.execution)
-
-    def level_solver(tau: float, N: int):
-        fine_settings = s.with_horizon(tau, N)
-        fine, _ = build(fine_settings, quiet, warn)
-        return fine, (local_solver(fine_settings, fine, s.solver, 0, quiet, warn) if executor is None
-                      else WorkerSolve(fine_settings, s.solver))
-
     plans = band_indices(problem, plan.search, NEAR_OPTIMAL)
     echo(f"refinement: the best plan and {len(plans) - 1} near-optimal ones at tau/2, tau/4, ... "
          f"(at most {s.refine.max_levels} halvings)")
     with executor or contextlib.nullcontext():
-        ref = refine(problem, plan.search, plans, s.refine, level_solver, s.search.execution.workers, executor, echo)
+        ref = refine(problem, plan.search, plans, s.refine, level_solver(s, executor, warn), s.search.execution.workers,
+                     executor, echo)
     extra = {**plan.extra, "discretisation": ref.record.as_dict()}
     fine = s.as_refined(ref.problem.params.tau, ref.problem.N)
     return fine, ref.problem, Plan(ref.search.result, extra, ref.search.start, ref.search)

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..guesses import gate_midpoints, hand_paths, initial_guess
+from ..guesses import HAND_ROUTES, gate_midpoints, hand_paths, initial_guess
 from ..model import layout
 from ..problem import EyeHandProblem
 from ..solvers.result import SolverResult
@@ -197,8 +197,6 @@ def random_starts(problem: EyeHandProblem, options: SearchOptions, rng: np.rando
     sequence of up to two distinct gates (either order), followed by the target with probability
     0.8; jump times uniform over the trial, sorted, at least min_dwell apart; each hand's route
     uniform over HAND_ROUTES."""
-    from .guesses import HAND_ROUTES
-
     horizon, tau = problem.N * problem.params.tau, problem.params.tau
     gap = options.min_dwell_s
     starts = []
