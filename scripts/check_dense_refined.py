@@ -27,7 +27,6 @@ run it with nice.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -40,6 +39,7 @@ sys.path[:0] = [str(ROOT), str(ROOT / "scripts")]
 
 from check_refined_scenes import check as reported_result  # noqa: E402
 from eyehand_casadi.config import ConfigError, load_config  # noqa: E402
+from eyehand_casadi.io import write_bytes_atomic, write_json_atomic  # noqa: E402
 from eyehand_casadi.pipeline import build, local_solver, run_settings  # noqa: E402
 from eyehand_casadi.pipeline.solve import level_solver  # noqa: E402
 from eyehand_casadi.search import distinct_best  # noqa: E402
@@ -157,13 +157,6 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
-def write_whole(path: str, text: str):
-    """`text` to `path` whole or not at all (a temporary file beside it, renamed)."""
-    tmp = Path(path).with_name(Path(path).name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def parse(argv) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("configs", nargs="+")
@@ -193,9 +186,9 @@ def main(argv=None) -> int:
             rows.append(check_scene(path, args.set, args.starts, Path(tmp) / f"run{i}"))
             print(progress_line(rows[-1]), flush=True)
             if args.json:
-                write_whole(args.json, json.dumps(rows, indent=1, default=str))
+                write_json_atomic(args.json, rows)
     if args.markdown:
-        write_whole(args.markdown, markdown(rows))
+        write_bytes_atomic(args.markdown, markdown(rows).encode())
     bad = [r["scene"] for r in rows if not r["ok"]]
     print(f"{len(rows) - len(bad)} of {len(rows)} scenes within {100 * TOLERANCE:.1f}% of the dense-refined best"
           + (f"; not: {', '.join(bad)}" if bad else ""))
