@@ -7,7 +7,7 @@ solver:
   regularization: quu
   name: ddp
   backend: compiled
-  verbose: 0
+  verbose: 1
 nlp:
   max_iter: 1000
   max_wall_s: 600.0
@@ -20,8 +20,12 @@ codegen:
   compile_full: false
 seed: 0
 horizon:
-  tau: 0.02
-  N: 150
+  tau: 0.005
+  N: 600
+  refine_levels: 0
+  refine_lead_tol_s: 0.01
+  refine_cost_tol: 0.001
+  refine_carry_within: 0.003
 belief: isotropic
 model:
   latency_model: gaussian
@@ -43,6 +47,7 @@ model:
   l_k: 0.03
   sigma_p: 1.0e-05
   proprioceptive_cap: fusion
+  observation_noise: mean
 cost:
   action_weight: 1.0
   eye_action_weight: 0.01
@@ -51,6 +56,7 @@ cost:
   obstacle_substeps: 2
   gate_weight: 1.0
   target_weight: 1500.0
+  gate_margin: 0.0
 scene:
   hand1_start:
   - 0.25
@@ -118,13 +124,12 @@ search:
     - right
   - - right
     - left
-  refine_plans: 2
+  refine_plans: 1
   refine_steps_s:
   - 0.32
   - 0.16
   - 0.08
   - 0.04
-  - 0.02
   refine_max_solves: 48
   init: null
   surrogate: false
@@ -133,15 +138,45 @@ search:
   executor: local
 simulate:
   trials: 1000
-  policy: feedback
+  policy: gate_feedback
   replan_every: 15
   workers: 0
   executor: local
 world:
+  model: rigid
+  drift: false
   prior_scale: 1.0
   scene: null
+recordings:
+  detection: ivt
+  velocity_threshold_deg_s: 30.0
+  dispersion_threshold_deg: 1.0
+  min_fixation_s: 0.05
+  velocity_method: smooth
+  rate_tolerance: 0.01
+  scene_margin: 0.1
+  bootstrap: 2000
+  confidence: 0.95
+fit:
+  trials: 0
+  statistics:
+  - order
+  - right_gate
+  - left_gate
+  - target
+  - hand1
+  - hand2
+  - lead
+  grid: 9
+  max_evaluations: 60
+  step: 0.02
+  gaze_noise_deg: 0.1
+  hand_noise: 0.001
+  search: false
+  workers: 1
+  executor: local
 output:
-  dir: null
+  dir: /tmp/example/model_default
   figures: true
   formats:
   - png
