@@ -94,14 +94,15 @@ def trials_local_vs_dask(trials: int, workers: int, overrides: list[str]):
 
     from eyehand_casadi.config import load_config
     from eyehand_casadi.executors import DaskExecutor
-    from eyehand_casadi.pipeline import plan_policy, run_trials, trials_executor, world_setting
+    from eyehand_casadi.pipeline import plan_policies, run_trials, trials_executor, world_setting
     from eyehand_casadi.simulation.worlds import sample_worlds
     from eyehand_casadi.sweep.runner import local_cluster
 
     quiet = lambda msg: None  # noqa: E731
     cfg = load_config(None, CHEAP + overrides + ["solver.verbose=0", "simulate.policy=replan", "simulate.replan_every=8",
-                                                 f"simulate.trials={trials}", f"simulate.workers={workers}"])
-    planned = plan_policy(run_settings(cfg), "belief", None, quiet, quiet)
+                                                 f"simulate.trials={trials}", f"simulate.workers={workers}",
+                                                 "horizon.refine_levels=0"])
+    planned = plan_policies(run_settings(cfg), None, quiet, quiet)[1]["belief"]
     worlds = sample_worlds(planned.problem, trials, cfg["seed"], world_setting(cfg))
     t0 = time.perf_counter()
     with trials_executor(run_settings(cfg)) as pool:

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from eyehand_casadi import config as config_mod
-from eyehand_casadi.pipeline import PLANNERS, check_from_dir, codegen_options, plan_policy, run_settings
+from eyehand_casadi.pipeline import PLANNERS, check_from_dir, codegen_options, plan_policies, run_settings
 from eyehand_casadi.simulation import sample_worlds
 from eyehand_casadi.simulation.engine import TrialEngine
 from eyehand_casadi.simulation.outcomes import aggregate, compare_planners, evaluate_trials
@@ -33,7 +33,7 @@ def run(args) -> list[dict]:
     cfg = config_mod.load_config(args.config, args.set)
     source = check_from_dir(args.from_dir, cfg)
     quiet = lambda m: None  # noqa: E731
-    planned = {w: plan_policy(run_settings(cfg), w, source, quiet, quiet) for w in PLANNERS}
+    _, planned = plan_policies(run_settings(cfg), source, quiet, quiet)
     engines = {w: TrialEngine(planned[w].problem, codegen_options(cfg), args.workers) for w in PLANNERS}
     size = cfg["scene"]["obstacle_size"]
     rows = []

@@ -10,7 +10,7 @@ for gap in 0.016 0.024 0.032 0.05; do
   l=$(python3 -c "c = $gap + 0.024; print(f'[[{0.44 - c / 2:.4f}, 0.7], [{0.44 + c / 2:.4f}, 0.7]]')")
   r=$(python3 -c "c = $gap + 0.024; print(f'[[{0.65 - c / 2:.4f}, 0.4], [{0.65 + c / 2:.4f}, 0.4]]')")
   out=runs/gap-$NOISE-$POLICY-$gap
-  eyehand-simulate --config configs/default.yaml --set horizon.N=40 --set horizon.tau=0.075 \
+  eyehand-simulate --config configs/default.yaml --set horizon.N=40 --set horizon.tau=0.075 --set horizon.refine_levels=0 \
     --set model.observation_noise=$NOISE --set "scene.gates={left: $l, right: $r}" \
     --set world.model=rigid --set world.drift=false --set simulate.workers=1 --policy "$POLICY" --trials "$TRIALS" \
     --out "$out" --overwrite --quiet --no-figures > "$out.log" 2>&1

@@ -240,3 +240,48 @@ def test_a_refined_run_s_directory_is_at_its_finest_step(tmp_path, refined):
     out = run_simulate(cfg, None, str(tmp_path / "run"), echo=lambda m: None)
     assert out.report["plans"]["belief"]["source"] == str(tmp_path / "run" / runs.SOLUTION)
     assert out.report["settings"]["N"] == 60 and out.report["settings"]["tau"] == 0.05
+    # the certainty-equivalent plan: searched at the belief plan's search step, refined to its step
+    ce = out.report["plans"]["certainty_equivalent"]["discretisation"]
+    assert [lv["tau"] for lv in ce["levels"]] == [0.1, 0.05] and [lv["N"] for lv in ce["levels"]] == [30, 60]
+
+
+def test_min_levels_goes_on_past_the_rule(searched):
+    """RefineOptions.min_levels: with tolerances the first halving meets, the rule stops at level 1;
+    with min_levels 2 the plan is refined twice and the record still says converged."""
+    cfg, problem, search, level_solver = searched
+    loose = RefineOptions(2, 10.0, 10.0)
+    stop = refine(problem, search, [search.best], loose, level_solver, 1, echo=lambda m: None)
+    on = refine(problem, search, [search.best], RefineOptions(2, 10.0, 10.0, min_levels=2), level_solver, 1,
+                echo=lambda m: None)
+    assert [lv.N for lv in stop.record.levels] == [30, 60] and stop.record.converged
+    assert [lv.N for lv in on.record.levels] == [30, 60, 120] and on.record.converged
+    assert on.record.levels[1].cost == stop.record.levels[1].cost  # the same first halving
+
+
+def test_simulate_refines_both_plans_to_one_step(tmp_path, refined):
+    """eyehand-simulate refines its belief plan like eyehand-solve, and the certainty-equivalent
+    plan by as many halvings, so the trials run at the belief plan's finest step; its config.yaml
+    states that step (no further refinement, the replanning period the same in seconds) and the
+    directory serves as --from with it (both plans read, none solved)."""
+    sets = ["simulate.trials=2", "simulate.workers=1", "simulate.policy=open_loop", "output.figures=false",
+            "horizon.refine_levels=1", "simulate.replan_every=4"]
+    out = run_simulate(load_config(None, CHEAP + sets + [f"output.dir={tmp_path / 'sim'}"]), None, echo=lambda m: None)
+    assert (out.report["settings"]["N"], out.report["settings"]["tau"]) == (60, 0.05)
+    for which in ("belief", "certainty_equivalent"):
+        rec = out.report["plans"][which]["discretisation"]
+        assert [lv["N"] for lv in rec["levels"]] == [30, 60], which
+        assert out.report["plans"][which]["cost"] == pytest.approx(rec["levels"][-1]["cost"], rel=1e-12)
+    assert out.report["plans"]["belief"]["cost"] == pytest.approx(refined.record.levels[1].cost, rel=1e-9)
+    # the certainty-equivalent plan was refined on its own problem (not the belief-space one's)
+    fine = run_settings(load_config(tmp_path / "sim" / runs.CONFIG))
+    ce_problem, _ = build(fine, lambda m: None, certainty_equivalent=True)
+    with np.load(tmp_path / "sim" / runs.SOLUTION_CE) as z:
+        _, ce_cost = ce_problem.ocp.rollout(z["controls"])
+    assert ce_cost == pytest.approx(out.report["plans"]["certainty_equivalent"]["cost"], rel=1e-9)
+    written = load_config(tmp_path / "sim" / runs.CONFIG)
+    assert (written["horizon"]["N"], written["horizon"]["refine_levels"], written["simulate"]["replan_every"]) == (60, 0, 8)
+    with np.load(tmp_path / "sim" / runs.TRIALS) as z:
+        assert z["belief_controls"].shape[1] == 60
+    again = run_simulate(load_config(tmp_path / "sim" / runs.CONFIG, [f"output.dir={tmp_path / 'again'}"]), None,
+                         str(tmp_path / "sim"), echo=lambda m: None)
+    assert all(p["source"].startswith(str(tmp_path / "sim")) for p in again.report["plans"].values())

@@ -25,10 +25,11 @@ def _run(*args):
 @pytest.fixture(scope="module")
 def cheap_config(tmp_path_factory, cache_dir):
     """The default scene, prior, search and world on a coarse grid (tau = 0.075 s, N = 40: still
-    3 s), the receding-horizon policy every 8 steps (0.6 s)."""
+    3 s; a single step, not refined: the claims below are of the closed loop at this step, and
+    tests/test_refine.py checks the refinement's), the receding-horizon policy every 8 steps (0.6 s)."""
     path = tmp_path_factory.mktemp("simulate-config") / "cheap.yaml"
     path.write_text(yaml.safe_dump({
-        "horizon": {"tau": 0.075, "N": N},
+        "horizon": {"tau": 0.075, "N": N, "refine_levels": 0},
         "solver": {"verbose": 0},
         "simulate": {"trials": TRIALS, "policy": "replan", "replan_every": 8, "workers": 2},
         "world": {"model": "independent", "drift": True},  # the worlds of the planner's prior, as the claims below say

@@ -166,7 +166,8 @@ simulate:                    # eyehand-simulate: the plan executed in sampled tr
                              # moved with its gate's estimated centre, then the target's (N 40, rigid worlds, 1000 trials: success
                              # 0.456 against mean_feedback 0.179, open loop 0.015) | replan: re-solve from the belief every
                              # replan_every steps (receding horizon), gate_feedback between re-solves (N 40: success 0.195)
-  replan_every: 15           # replan: steps between two re-solves (>= 1); 15 = 0.3 s at tau 0.02. Every 5 (0.1 s) the re-solved
+  replan_every: 15           # replan: steps between two re-solves (>= 1); 15 = 0.3 s at tau 0.02 (steps of the config's tau: a
+                             # refined plan's trials re-solve every replan_every * tau / fine tau steps, the same period). Every 5 (0.1 s) the re-solved
                              # belief plans went around a gate in 43 of 100 trials and the benefit over certainty equivalence
                              # vanished; every 15 or 30 it holds (README, Closed loop)
   workers: 0                 # threads (open_loop, feedback) or processes (replan) for the trials; 0: all cores

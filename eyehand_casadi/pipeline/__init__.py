@@ -17,7 +17,7 @@ from .context import RunContext, open_run, print_once
 from .plan import NEAR_OPTIMAL, SURROGATE_BELIEF, Plan, gaze_travel, near_optimal, search_plans, solution_arrays, solve_plan
 from .settings import (RunSettings, check_compare_config, check_simulate_config, codegen_options, ddp_options, model_parameters, nlp_options, run_settings, scene,
                        search_options, world_setting)
-from .simulate import PLAN_FILES, SimulateOutput, check_from_dir, plan_policy, run_simulate
+from .simulate import PLAN_FILES, SimulateOutput, check_from_dir, plan_policies, run_simulate
 from .solve import RunOutput, run_solve, summarise
 from .trials import PLANNERS, PlannedPolicy, WorkerTrials, run_trials, trials_arrays, trials_executor
 
@@ -25,6 +25,6 @@ __all__ = ["BuiltPerWorker", "NEAR_OPTIMAL", "PLANNERS", "PLAN_FILES", "Plan", "
            "RunOutput", "RunSettings", "SURROGATE_BELIEF", "SimulateOutput", "WorkerSolve", "WorkerTrials", "build",
            "check_compare_config", "check_from_dir", "check_initial_rollout", "check_simulate_config",
            "codegen_options", "ddp_options", "ddp_solver", "gaze_travel", "local_solver", "model_parameters",
-           "near_optimal", "nlp_options", "nlp_solver", "open_run", "plan_policy", "print_once", "run_compare",
+           "near_optimal", "nlp_options", "nlp_solver", "open_run", "plan_policies", "print_once", "run_compare",
            "run_settings", "run_simulate", "run_solve", "run_trials", "scene", "search_options", "search_plans",
            "solution_arrays", "solve_plan", "summarise", "trials_arrays", "trials_executor", "world_setting"]

@@ -157,14 +157,16 @@ class BuiltPerWorker:
 
 class WorkerSolve(BuiltPerWorker):
     """A picklable U0 -> SolverResult for the search's starts on dask workers (part: the solver's
-    name; marginal: on the problem without its correlations, the surrogate's)."""
+    name; marginal: on the problem without its correlations, the surrogate's; certainty_equivalent:
+    on the certainty-equivalent twin, eyehand-simulate's second planner)."""
 
-    def __init__(self, s: RunSettings, name: str, marginal: bool = False):
-        super().__init__(s, f"{name} marginal" if marginal else name)
-        self.name, self.marginal = name, marginal
+    def __init__(self, s: RunSettings, name: str, marginal: bool = False, certainty_equivalent: bool = False):
+        super().__init__(s, name + " marginal" * marginal + " certainty_equivalent" * certainty_equivalent)
+        self.name, self.marginal, self.certainty_equivalent = name, marginal, certainty_equivalent
 
     def build(self):
-        problem, _ = build(self.settings, quiet, print_once(), marginal=self.marginal)
+        problem, _ = build(self.settings, quiet, print_once(), marginal=self.marginal,
+                           certainty_equivalent=self.certainty_equivalent)
         return local_solver(self.settings, problem, self.name, 0, quiet, print_once())
 
     def __call__(self, U0: np.ndarray) -> SolverResult:

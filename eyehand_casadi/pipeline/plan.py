@@ -83,7 +83,8 @@ def search_plans(s: RunSettings, problem: EyeHandProblem, echo=log, warn=warn, i
     executor = dask_executor("search", sc.execution)  # None: StartRunner's forked local processes
 
     def solver_of(settings: RunSettings, p: EyeHandProblem, marginal: bool = False):  # on a cluster: its picklable twin
-        return local_solver(settings, p, name, 0, echo, warn) if executor is None else WorkerSolve(settings, name, marginal)
+        return local_solver(settings, p, name, 0, echo, warn) if executor is None else \
+            WorkerSolve(settings, name, marginal, p.certainty_equivalent)
 
     workers = sc.execution.workers
     with executor or contextlib.nullcontext():

@@ -255,13 +255,17 @@ class RunSettings:
 
     def as_refined(self, tau: float, N: int) -> RunSettings:
         """These settings as the problem a plan refined to (tau, N) solves: that step, no further
-        refinement (refine_levels 0), no search.init (its controls are at the search's step); the
-        config.yaml of a refined run, so that its directory agrees with its solution.npz."""
+        refinement (refine_levels 0), no search.init (its controls are at the search's step), the
+        replanning period (simulate.replan_every, in steps) kept in seconds; the config.yaml of a
+        refined run, so that its directory agrees with its solution.npz."""
         fine = self.with_horizon(tau, N)
+        replan_every = self.simulate.replan_every * max(1, round(self.tau / tau))  # the same period in seconds
         cfg = {**fine.config, "horizon": {**fine.config["horizon"], "refine_levels": 0},
-               "search": {**fine.config["search"], "init": None}}
+               "search": {**fine.config["search"], "init": None},
+               "simulate": {**fine.config["simulate"], "replan_every": replan_every}}
         return replace(fine, config=cfg, refine=replace(self.refine, max_levels=0),
-                       search=replace(self.search, init_controls=None))
+                       search=replace(self.search, init_controls=None),
+                       simulate=replace(self.simulate, replan_every=replan_every))
 
     def with_belief(self, belief: str) -> RunSettings:
         """These settings in another belief representation (the surrogate search's stand-in)."""

@@ -19,7 +19,7 @@ from .build import build
 from .context import log, open_run, warn
 from .plan import Plan, gaze_travel, solve_plan
 from .settings import RunSettings, check_simulate_config, problem_differences, simulate_record
-from .solve import plan_arrays
+from .solve import plan_arrays, refine_plan
 from .trials import PLANNERS, PlannedPolicy, run_trials, trials_arrays, trials_executor
 
 PLAN_FILES = {"belief": runs.SOLUTION, "certainty_equivalent": runs.SOLUTION_CE}
@@ -51,11 +51,16 @@ def check_from_dir(from_dir: str, cfg: dict) -> Path:
 
 def plan_summary(plan: Plan, arrays: dict) -> dict:
     """What simulation.json says of a plan solved here: cost, status, start, fixation order, the
-    gaze's travel, and over the search's converged starts how many there were and their cost range
-    (for the certainty-equivalent planner: whether every start found the same still-eye plan)."""
+    gaze's travel, its leads, the refinement's record when it was refined, and over the search's
+    converged starts how many there were and their cost range (for the certainty-equivalent
+    planner: whether every start found the same still-eye plan)."""
+    metrics = analyse(arrays)
     out = {"source": "solved", "cost": plan.result.cost, "status": plan.result.status,
            "converged": plan.result.converged, "best_start": plan.start.name,
-           "fixation_order": analyse(arrays)["fixation_order"], "gaze_travel": gaze_travel(arrays)}
+           "fixation_order": metrics["fixation_order"], "gaze_travel": gaze_travel(arrays),
+           "gaze_lead_s": {g: v["lead_s"] for g, v in metrics["gaze_lead_s"].items()}}
+    if "discretisation" in plan.extra:
+        out["discretisation"] = plan.extra["discretisation"]
     if plan.search is not None:
         costs = [r.cost for r in plan.search.results if r.converged]
         plains = [r.cost for r, s in zip(plan.search.results, plan.search.starts) if s.stage == "plain"]
@@ -71,20 +76,52 @@ def _read_policy(s: RunSettings, problem: EyeHandProblem, path: Path, which: str
     return PlannedPolicy(problem, arrays, {"source": str(path), "gaze_travel": gaze_travel(arrays)})
 
 
-def plan_policy(s: RunSettings, which: str, from_dir: Path | None, echo=log, warn=warn) -> PlannedPolicy:
-    """One planner's problem and plan: read from --from when it holds this planner's solution
-    (eyehand-solve writes the belief plan, eyehand-simulate both), else solved by solve_plan."""
-    ce = which == "certainty_equivalent"
-    problem, info = build(s, echo, warn, certainty_equivalent=ce)
-    if from_dir is not None and (from_dir / PLAN_FILES[which]).is_file():
-        return _read_policy(s, problem, from_dir / PLAN_FILES[which], which, echo)
-    echo(f"plan ({which.replace('_', ' ')}): solving" + (" (costs at the means; belief terms dropped)" if ce else ""))
+def _solved_policy(s: RunSettings, which: str, levels: int | None, echo, warn) -> tuple[RunSettings, PlannedPolicy]:
+    """One planner's plan solved here by solve_plan at the step of `s`, then refined (refine_plan:
+    to convergence, or by exactly `levels` halvings); the settings at its finest step with it."""
+    ce, label = which == "certainty_equivalent", which.replace("_", " ")
+    problem, _ = build(s, echo, warn, certainty_equivalent=ce)
+    echo(f"plan ({label}): solving" + (" (costs at the means; belief terms dropped)" if ce else ""))
     plan = solve_plan(s, problem, echo, warn)
+    s, problem, plan = refine_plan(s, problem, plan, echo, warn, levels)
     arrays = plan_arrays(s, problem, plan.result)
     summary = plan_summary(plan, arrays)
-    echo(f"plan ({which.replace('_', ' ')}): {summary['status']}, cost {summary['cost']:.6g}, fixation order "
+    echo(f"plan ({label}): {summary['status']}, cost {summary['cost']:.6g} at tau {s.tau:g} s, fixation order "
          f"{' -> '.join(summary['fixation_order']) or 'none'}, gaze travel {summary['gaze_travel']:.3g}")
-    return PlannedPolicy(problem, arrays, summary)
+    return s, PlannedPolicy(problem, arrays, summary)
+
+
+def _source_search_step(source: Path) -> tuple[float, int, int] | None:
+    """(tau, N, halvings) of the search behind a refined --from run (its summary's discretisation
+    record), None for a run at its search's step."""
+    record = runs.read_summary(source).data.get("discretisation") if (source / runs.SUMMARY).is_file() else None
+    return None if record is None else (record["search_tau"], record["search_N"], len(record["levels"]) - 1)
+
+
+def plan_policies(s: RunSettings, source: Path | None, echo=log, warn=warn) -> tuple[RunSettings, dict]:
+    """Both planners' plans at one step, and the settings of that step (the trials'): each read
+    from --from when it holds that planner's solution (eyehand-solve writes the belief plan,
+    eyehand-simulate both), else solved.  A solved belief plan is refined to convergence in the
+    step like eyehand-solve's (issue 22); the certainty-equivalent plan is searched at the same
+    step as the belief plan's search and refined by as many halvings, so both run at one step
+    (its own convergence is in its discretisation record)."""
+    planned, fine, levels = {}, s, 0
+    for which in PLANNERS:
+        if source is not None and (source / PLAN_FILES[which]).is_file():
+            problem, _ = build(s, echo, warn, certainty_equivalent=which == "certainty_equivalent")
+            planned[which] = _read_policy(s, problem, source / PLAN_FILES[which], which, echo)
+            if which == "belief" and (step := _source_search_step(source)) is not None:
+                tau, N, levels = step
+                fine, s = s, s.with_horizon(tau, N)  # the CE plan: searched at the belief plan's search step
+            continue
+        step_s, planned[which] = _solved_policy(s, which, None if which == "belief" else levels, echo, warn)
+        if which == "belief":
+            record = planned[which].summary.get("discretisation")
+            fine, levels = step_s, 0 if record is None else len(record["levels"]) - 1
+    if any(p.problem.N != fine.N for p in planned.values()):
+        raise ConfigError(f"--from: {source} holds the two plans at different steps (N "
+                          f"{', '.join(str(p.problem.N) for p in planned.values())}); solve them again without --from")
+    return fine, planned
 
 
 def simulate_figures(out_dir: Path, s: RunSettings, batches: dict, outcomes: dict, report: dict,
@@ -143,7 +180,7 @@ def run_simulate(cfg: dict, config_path: str | None, from_dir: str | None = None
     echo(f"eyehand-simulate: belief {s.belief}, N = {s.N}, tau = {s.tau} s; "
          f"{sim.trials} trials per planner, policy {sim.policy}, seed {s.seed}")
     with trials_executor(s) as executor:
-        planned = {which: plan_policy(s, which, source, echo, run.warn) for which in PLANNERS}
+        s, planned = plan_policies(s, source, echo, run.warn)
         worlds = sample_worlds(planned["belief"].problem, sim.trials, s.seed, sim.world)
         batches, outcomes, planners = {}, {}, {}
         for which in PLANNERS:

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -62,35 +62,36 @@ def plan_arrays(s: RunSettings, problem: EyeHandProblem, result: SolverResult) -
     return arrays
 
 
-def level_solver(s: RunSettings, executor=None, warn=warn):
+def level_solver(s: RunSettings, executor=None, warn=warn, certainty_equivalent: bool = False):
     """search.refine's `level_solver` for the settings `s`: (tau, N) -> the problem at that step
-    and its local solver (in this process, or a WorkerSolve twin when the starts run on a dask
-    `executor`)."""
+    (its certainty-equivalent twin when asked) and its local solver (in this process, or a
+    WorkerSolve twin when the starts run on a dask `executor`)."""
     def solver_at(tau: float, N: int):
         fine_settings = s.with_horizon(tau, N)
-        fine, _ = build(fine_settings, quiet, warn)
+        fine, _ = build(fine_settings, quiet, warn, certainty_equivalent=certainty_equivalent)
         return fine, (local_solver(fine_settings, fine, s.solver, 0, quiet, warn) if executor is None
-                      else WorkerSolve(fine_settings, s.solver))
+                      else WorkerSolve(fine_settings, s.solver, certainty_equivalent=certainty_equivalent))
 
     return solver_at
 
 
-def refine_plan(s: RunSettings, problem: EyeHandProblem, plan: Plan, echo=log,
-                warn=warn) -> tuple[RunSettings, EyeHandProblem, Plan]:
+def refine_plan(s: RunSettings, problem: EyeHandProblem, plan: Plan, echo=log, warn=warn,
+                levels: int | None = None) -> tuple[RunSettings, EyeHandProblem, Plan]:
     """The search's best plan and near-optimal band refined to convergence in the step
-    (search/refine.py, at most horizon.refine_levels halvings): the settings of the finest level
-    (RunSettings.as_refined: the problem its plan solves, written as config.yaml), its problem and
-    plan (its search: the band's plans at that level), the record in extra["discretisation"].
-    Without a search, or refine_levels 0, all as they are."""
-    if plan.search is None or s.refine.max_levels == 0:
+    (search/refine.py, at most horizon.refine_levels halvings; exactly `levels` when given): the
+    settings of the finest level (RunSettings.as_refined: the problem its plan solves, written as
+    config.yaml), its problem and plan (its search: the band's plans at that level), the record in
+    extra["discretisation"].  Without a search, or no halving to make, all as they are."""
+    opts = s.refine if levels is None else replace(s.refine, max_levels=levels, min_levels=levels)
+    if plan.search is None or opts.max_levels == 0:
         return s, problem, plan
     executor = dask_executor("search", s.search.execution)
     plans = band_indices(problem, plan.search, NEAR_OPTIMAL)
     echo(f"refinement: the best plan and {len(plans) - 1} near-optimal ones at tau/2, tau/4, ... "
-         f"(at most {s.refine.max_levels} halvings)")
+         + (f"({levels} halvings)" if levels is not None else f"(at most {opts.max_levels} halvings)"))
     with executor or contextlib.nullcontext():
-        ref = refine(problem, plan.search, plans, s.refine, level_solver(s, executor, warn), s.search.execution.workers,
-                     executor, echo)
+        ref = refine(problem, plan.search, plans, opts, level_solver(s, executor, warn, problem.certainty_equivalent),
+                     s.search.execution.workers, executor, echo)
     extra = {**plan.extra, "discretisation": ref.record.as_dict()}
     fine = s.as_refined(ref.problem.params.tau, ref.problem.N)
     return fine, ref.problem, Plan(ref.search.result, extra, ref.search.start, ref.search)

@@ -58,12 +58,15 @@ class RefineOptions:
     """The stopping rule: at most `max_levels` halvings of tau; stop when between the last two
     levels every lead moved by < lead_tol_s and the cost by < cost_tol (relative).  After a level
     that is not the last, only the band's plans within `carry_within` (relative) of that level's
-    best cost are carried to the next level (1.0: all of them); see `refine`."""
+    best cost are carried to the next level (1.0: all of them); see `refine`.  `min_levels`: go on
+    to at least this many halvings even when the rule holds earlier (a second plan refined to the
+    step of a first, e.g. the closed loop's certainty-equivalent plan to its belief plan's)."""
 
     max_levels: int
     lead_tol_s: float
     cost_tol: float
     carry_within: float = 1.0
+    min_levels: int = 0
 
 
 @dataclass
@@ -291,6 +294,9 @@ def refine(problem: EyeHandProblem, search: SearchResult, plans: list[int], opts
         t0 = time.perf_counter()
         tau, N = problem.params.tau / 2, problem.N * 2
         fine, solve = level_solver(tau, N)
+        if fine.certainty_equivalent != problem.certainty_equivalent:  # the plan must stay the same task's
+            raise ValueError(f"refine: level {level}'s problem is {'not ' * problem.certainty_equivalent}certainty "
+                             "equivalent, the plan's is" + " not" * (not problem.certainty_equivalent))
         starts = [replace(band.starts[i], U0=resample_controls(band.results[i].U, problem.params.tau, tau, N))
                   for i in band.active]
         with StartRunner(solve, workers, executor) as runner:
@@ -302,8 +308,8 @@ def refine(problem: EyeHandProblem, search: SearchResult, plans: list[int], opts
         echo(f"  refine level {level}: tau {tau:g} s, N {N}, {solved} plans ({len(band.active)} kept), best "
              f"{search.starts[b].name}: cost {now['cost']:.6g} ({band.results[b].status}), leads "
              + ", ".join(f"{g} {_fmt(now['leads_s'][g])}" for g in GATE_NAMES) + f"; {band.levels[-1][3]:.1f} s")
-        if not _moved(before, now, opts):
-            converged = True
+        converged = not _moved(before, now, opts)
+        if converged and level >= opts.min_levels:
             break
         if level < opts.max_levels:
             band.carry(opts.carry_within, [s.name for s in search.starts])
