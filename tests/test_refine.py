@@ -285,3 +285,20 @@ def test_simulate_refines_both_plans_to_one_step(tmp_path, refined):
     again = run_simulate(load_config(tmp_path / "sim" / runs.CONFIG, [f"output.dir={tmp_path / 'again'}"]), None,
                          str(tmp_path / "sim"), echo=lambda m: None)
     assert all(p["source"].startswith(str(tmp_path / "sim")) for p in again.report["plans"].values())
+
+
+def test_a_worker_solve_of_the_certainty_equivalent_twin_solves_that_problem():
+    """WorkerSolve (the search's and the refinement's starts on dask workers) builds the problem
+    it was asked for: the certainty-equivalent twin's result is the local CE solver's, not the
+    belief-space problem's (outside a dask worker it builds once, in this process)."""
+    from eyehand_casadi.guesses import plain_guess
+    from eyehand_casadi.pipeline.build import WorkerSolve
+
+    s = run_settings(load_config(None, CHEAP))
+    ce, _ = build(s, lambda m: None, certainty_equivalent=True)
+    U0 = plain_guess(ce.scene, ce.N, ce.params.tau)
+    local = local_solver(s, ce)(U0)
+    remote = WorkerSolve(s, s.solver, certainty_equivalent=True)(U0)
+    belief = WorkerSolve(s, s.solver)(U0)
+    assert remote.cost == pytest.approx(local.cost, rel=1e-9)
+    assert abs(belief.cost - local.cost) > 1e-3 * abs(local.cost)  # the two problems differ at this plan
