@@ -10,7 +10,9 @@ a laptop's cores or on a cluster by changing one object.
   the cores available nor than the items of a map, with a line saying so when a request is cut),
   each of which dies with this process, however it ends (`die_with_parent`).  `fn` reaches
   the workers by inheritance when they are forked, never pickled (CasADi functions loaded from a
-  compiled library cannot be pickled); items and results are pickled.  The workers are kept
+  compiled library cannot be pickled); items and results are pickled.  `start_method="spawn"`:
+  fresh interpreters instead, for work that a forked child cannot do (a library whose thread pool
+  deadlocks after fork, e.g. polars under pymovements: the fit's evaluations); `fn` is pickled.  The workers are kept
   while `map` is called with the same `fn` (the search's many small stages fork once); a new
   `fn` forks new ones.  A worker that dies is an error of `map`.
 - `DaskExecutor(address=... | client=...)`: the items become tasks of a dask.distributed
@@ -102,7 +104,7 @@ def _nothing(i: int):
 
 
 def _worker(fn, jobs, results, parent):
-    """A forked worker: calls fn on the jobs (i, item) until None, putting (i, result, error) back."""
+    """A worker process: calls fn on the jobs (i, item) until None, putting (i, result, error) back."""
     die_with_parent(parent)
     for i, item in iter(jobs.get, None):
         try:
@@ -115,18 +117,18 @@ class LocalExecutor:
     """`map` on `workers` forked processes (0 = all cores, 1 = in this process; at most the cores
     available), kept while the function stays the same; a map of fewer items forks fewer."""
 
-    def __init__(self, workers: int = 0, log=None, what: str = "workers"):
-        self._log, self._what = log or _note, what
+    def __init__(self, workers: int = 0, log=None, what: str = "workers", start_method: str = "fork"):
+        self._log, self._what, self.start_method = log or _note, what, start_method
         self.workers = resolve_workers(workers, self._log, what)
-        if "fork" not in mp.get_all_start_methods():
+        if start_method not in mp.get_all_start_methods():
             self.workers = 1
         self._procs: list = []
         self._fn = None
         self._said_work = False
 
     def _start(self, fn, n: int):
-        """Fork workers for `fn` until `n` run (more for a later, larger map of the same fn)."""
-        ctx = mp.get_context("fork")
+        """Start workers for `fn` until `n` run (more for a later, larger map of the same fn)."""
+        ctx = mp.get_context(self.start_method)
         if not self._procs:
             self._jobs, self._results = ctx.Queue(), ctx.Queue()
         more = [ctx.Process(target=_worker, args=(fn, self._jobs, self._results, os.getpid()), daemon=True)

@@ -158,3 +158,22 @@ def test_resume_reuses_the_journal(tmp_path):
         Journal(j.path, resume=False)
     again = Journal(j.path, resume=True)
     assert list(again.rows) == [Journal.key([0.1])] and again.plans[Journal.key([0.1])].shape == (2, 6)
+
+
+def test_the_estimates_do_not_depend_on_the_local_workers(model_data, tmp_path):
+    """fit.workers 1 (in this process) and 2 (spawned processes: the grid's points in parallel)
+    give the same evaluations and the same estimate, interval and objective."""
+    from eyehand_casadi.config import apply_overrides
+    from eyehand_casadi.pipeline.fit import run_fit
+
+    cfg, data = model_data
+    reports = {}
+    for workers in (1, 2):
+        c = apply_overrides(cfg, {"fit.grid": 5, "fit.max_evaluations": 6, "fit.workers": workers,
+                                  "cost.obstacle_weight": 0.1})
+        reports[workers] = run_fit(str(data), c, ["cost.obstacle_weight=0.01:0.25"], str(tmp_path / f"fit{workers}"),
+                                   echo=lambda m: None, run_outputs=False)
+    one, two = (reports[w]["parameters"]["cost.obstacle_weight"] for w in (1, 2))
+    assert reports[1]["evaluations"] == reports[2]["evaluations"]
+    assert one["objective_minimum_at"] == two["objective_minimum_at"] and one["interval_95"] == two["interval_95"]
+    assert one["estimate"] == two["estimate"] and reports[1]["objective"] == reports[2]["objective"]

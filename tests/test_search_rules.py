@@ -137,3 +137,25 @@ def test_local_executor_workers_each_end_on_their_own_sentinel():
         ex.close()
         codes += [p.exitcode for p in procs]
     assert codes == [0] * 10
+
+
+def _pid_and_square(x):
+    import os
+
+    return os.getpid(), x * x
+
+
+def test_a_spawned_local_executor_runs_a_pickled_function_in_other_processes():
+    """start_method spawn (the fit's evaluations: no fork after polars' threads): fresh worker
+    processes, results in the order of the items, the function pickled to them."""
+    import os
+
+    from eyehand_casadi.executors import LocalExecutor, available_cores
+
+    if available_cores() < 2:
+        pytest.skip("one core: LocalExecutor runs in this process")
+    with LocalExecutor(2, log=lambda m: None, start_method="spawn") as ex:
+        out = ex.map(_pid_and_square, range(6))
+        assert [sq for _, sq in out] == [x * x for x in range(6)]
+        assert os.getpid() not in {pid for pid, _ in out}
+        assert ex.map(_pid_and_square, [3]) == [(os.getpid(), 9)]  # one item: in this process

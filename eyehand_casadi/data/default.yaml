@@ -211,7 +211,8 @@ fit:                         # eyehand-fit: parameters from behaviour (docs/fit.
   search: false              # false: every evaluation's DDP warm-started from the start plan (one solve) | true: the config's whole
                              # search per evaluation (~15-20x the time), where the optimal plan changes shape with the parameter:
                              # model.sigma_c at N 40 (docs/fit.md: warm-started, Q >= 228 everywhere on data made at 0.005; searched, 16 there)
-  workers: 1                 # unused for local: local evaluations run in this process (pymovements' polars deadlocks in forked workers)
+  workers: 0                 # local: spawned processes for the evaluations (0: all cores; 1: in this process; spawned, not forked:
+                             # pymovements' polars deadlocks in forked workers); each evaluation's search then runs on one core
   executor: local            # where the evaluations run: local (this process) or dask (the cluster at $EYEHAND_SCHEDULER, in parallel)
 
 # codegen: generated C for the derivatives and the DDP iteration, with its defaults and meaning in CodegenOptions

@@ -111,8 +111,9 @@ class Evaluator:
     obstacles' noise at N 40: the plans warm-started from 0.001 or 0.004 never reach the searched
     plan at 0.005, docs/fit.md)."""
 
-    def __init__(self, cfg: dict, fs: FitSettings, rec: RecordingSettings, meta, initial_mean, order: list[str]):
-        self.cfg = config_mod.apply_overrides(cfg, {**PLAN_SETTINGS, "search.enabled": fs.search})
+    def __init__(self, cfg: dict, fs: FitSettings, rec: RecordingSettings, meta, initial_mean, order: list[str],
+                 overrides: dict | None = None):
+        self.cfg = config_mod.apply_overrides(cfg, {**PLAN_SETTINGS, "search.enabled": fs.search, **(overrides or {})})
         self.fs, self.rec, self.keys, self.meta, self.order = fs, rec, list(fs.keys), meta, list(order)
         self.initial_mean = np.asarray(initial_mean, float)
 
@@ -164,12 +165,14 @@ def base_plan(cfg: dict, fs: FitSettings, partial: Path, echo) -> np.ndarray:
     return U
 
 
-def fit_executor(fs: FitSettings):
-    """fit.executor's executor.  Local evaluations run in this process: the event analysis uses
-    pymovements, whose polars thread pool deadlocks in a forked child (the workers sat at 0% CPU),
-    so forked workers are not used; parallel evaluations run on dask, whose workers are processes
-    of their own."""
-    return LocalExecutor(1) if fs.executor == "local" else dask_executor("fit", fs)
+def fit_executor(fs: FitSettings, echo=None):
+    """fit.executor's executor.  Local evaluations run on `fit.workers` spawned processes (1: in
+    this process): the event analysis uses pymovements, whose polars thread pool deadlocks in a
+    forked child (forked workers sat at 0% CPU), so the workers are fresh interpreters, the
+    evaluator pickled to them as to dask's workers."""
+    if fs.executor == "local":
+        return LocalExecutor(fs.workers, echo, "fit.workers", start_method="spawn")
+    return dask_executor("fit", fs)
 
 
 def summarise(fs: FitSettings, theta_hat, V, profiles, q_min, verdicts, every, data, model_row) -> dict:
@@ -245,8 +248,11 @@ def run_fit(data: str, cfg: dict, specs: list[str], out: str, resume: bool = Fal
              f"{int(keep.sum())} statistics; fitting {', '.join(fs.keys)}")
         journal = Journal(partial / "evaluations.jsonl", resume)
         U0 = base_plan(cfg, fs, partial, echo)
-        with fit_executor(fs) as executor:
-            fit = Fit(Evaluator(cfg, fs, rec, meta, m0, order), executor, journal, s_data, keep, None, cov_k, echo)
+        with fit_executor(fs, echo) as executor:
+            # evaluations in parallel: each one's search on one core (the workers already use them all)
+            parallel = not isinstance(executor, LocalExecutor) or executor.workers > 1
+            evaluator = Evaluator(cfg, fs, rec, meta, m0, order, {"search.workers": 1} if parallel else {})
+            fit = Fit(evaluator, executor, journal, s_data, keep, None, cov_k, echo)
             # W = (Sigma_data + Sigma_model)^-1, Sigma_model the model's sampling covariance at the start point: the
             # variance of r = s_data - m(theta_0) when m is a mean of simulated trials (simulated moments), so that Q
             # is ~chi-square and its profile's 3.84 rise a 95% interval
