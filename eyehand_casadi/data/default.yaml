@@ -58,10 +58,10 @@ model:
                              # looking, so passing a gate needs the obstacles seen, not the hand (paper sec. 4.2: small sigma_p -> no pursuit)
   proprioceptive_cap: fusion # fusion: 1/(1/sigma_p + 1/vision), the smooth Bayes-optimal cap | none: vision only
   observation_noise: mean    # W of the belief update (planner and trials' EKF): mean: W at the belief's mean (the paper's EKF) |
-                             # expected: E_b[W], eq. 6-8 averaged over the belief (a closed form, docs/model.md). expected is the
-                             # consistent filter (N 40, rigid worlds: NEES in band, success 0.245 against 0.17; the 12 scenes keep
-                             # their fixation order and gates) at 1.8-1.9x W(mean)'s CPU time per DDP iteration (N 150); kept
-                             # the paper's until the shipped results, derived with mean, are re-derived (docs/model.md)
+                             # expected: E_b[W], eq. 6-8 averaged over the belief (a closed form, docs/model.md): a nearly
+                             # consistent filter (NEES 12.9 against 13.7-14.3; mean's 19) and more successes (0.581 against 0.478,
+                             # converged step, 1000 rigid worlds), but its plan's leads are 0.04-0.05 s (mean's 0.20 / 0.14 s, the
+                             # paper's ~0.2 s) and do not converge in the step by tau 0.0025 s: mean stays the default (docs/model.md)
 
 cost:
   action_weight: 1.0         # scale of a^T M a (eq. 9); the cost is the integral of velocity^T M velocity
