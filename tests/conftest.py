@@ -80,6 +80,7 @@ SLOW = (
     "test_fit.py::test_a_key_without_influence_is_called_not_determined",  # eyehand-fit end to end at N 40
     "test_fit.py::test_recovery_of_the_obstacle_weight_at_N40",             # and with 32 closed-loop trials
     "test_fit.py::test_the_estimates_do_not_depend_on_the_local_workers",  # two fits at N 40, spawned workers
+    "test_fit.py::test_searched_evaluations_are_refined_like_eyehand_solve",  # a searched, refined fit at N 40
     "test_behaviour.py",            # the model's behaviour: searches at N = 75, one per regime
     "test_bench.py",                # scripts/bench.py end to end
     "test_compare.py",              # DDP against Ipopt on the eye-hand problem (test_nlp.py: small problems)

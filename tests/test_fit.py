@@ -177,3 +177,21 @@ def test_the_estimates_do_not_depend_on_the_local_workers(model_data, tmp_path):
     assert reports[1]["evaluations"] == reports[2]["evaluations"]
     assert one["objective_minimum_at"] == two["objective_minimum_at"] and one["interval_95"] == two["interval_95"]
     assert one["estimate"] == two["estimate"] and reports[1]["objective"] == reports[2]["objective"]
+
+
+def test_searched_evaluations_are_refined_like_eyehand_solve(model_data, tmp_path):
+    """fit.search: each evaluation's plan is the search's best refined by horizon.refine_levels (the
+    statistics at the finest step; the warm start kept at the config's), and the estimates' run/ is
+    eyehand-solve's refined run."""
+    from eyehand_casadi.config import apply_overrides
+    from eyehand_casadi.pipeline.fit import run_fit
+
+    cfg, data = model_data
+    cfg = apply_overrides(cfg, {"fit.search": True, "fit.grid": 3, "fit.max_evaluations": 2,
+                                "horizon.refine_levels": 1, "fit.statistics": ["lead", "right_gate"]})
+    run_fit(str(data), cfg, ["model.sigma_c=0.0005:0.002"], str(tmp_path / "fit"), echo=lambda m: None)
+    rows = [json.loads(line) for line in (tmp_path / "fit" / "evaluations.jsonl").read_text().splitlines()]
+    assert rows and all(r["tau"] == pytest.approx(0.0375) for r in rows)
+    summary = json.loads((tmp_path / "fit" / "run" / "summary.json").read_text())
+    assert (summary["N"], summary["tau"]) == (80, 0.0375)
+    assert [lv["N"] for lv in summary["discretisation"]["levels"]] == [40, 80]

@@ -198,6 +198,7 @@ SCHEMA: dict[str, Any] = {
         "gaze_noise_deg": between(0.0, 10.0, "a gaze noise in degrees"),
         "hand_noise": between(0.0, 1.0, "a hand noise in scene widths"),
         "search": Field("bool"),
+        "compile": Field("bool"),
         "workers": Field("int", lambda n: 0 <= n <= 4096, "an integer from 0 to 4096"),
         "executor": Field("str", choices=EXECUTORS),
     },

@@ -209,8 +209,12 @@ fit:                         # eyehand-fit: parameters from behaviour (docs/fit.
   gaze_noise_deg: 0.1        # std of the gaze per sample (degrees of visual angle), white; a typical video tracker's precision
   hand_noise: 0.001          # std of each hand's x and y per sample (scene widths)
   search: false              # false: every evaluation's DDP warm-started from the start plan (one solve) | true: the config's whole
-                             # search per evaluation (~15-20x the time), where the optimal plan changes shape with the parameter:
+                             # search per evaluation (~15-20x the time), refined to convergence in the step as eyehand-solve's
+                             # (horizon.refine_levels), where the optimal plan changes shape with the parameter:
                              # model.sigma_c at N 40 (docs/fit.md: warm-started, Q >= 228 everywhere on data made at 0.005; searched, 16 there)
+  compile: false             # false: each evaluation on CasADi's virtual machine (its parameters are constants of the generated code,
+                             # so a new value is a new library) | true: generated and compiled as codegen says, a library per value
+                             # and step in the cache (~5 s each at -O0): faster at N 150 with the search and its refinement (docs/fit.md)
   workers: 0                 # local: spawned processes for the evaluations (0: all cores; 1: in this process; spawned, not forked:
                              # pymovements' polars deadlocks in forked workers); each evaluation's search then runs on one core
   executor: local            # where the evaluations run: local (this process) or dask (the cluster at $EYEHAND_SCHEDULER, in parallel)

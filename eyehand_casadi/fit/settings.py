@@ -21,7 +21,8 @@ class FitSettings:
     step: float                                 # the Jacobian's step, a fraction of each range
     gaze_noise_deg: float                       # the tracker's noise on the model's trials: gaze (degrees)
     hand_noise: float                           # and hands (scene widths)
-    search: bool                                # every evaluation by the config's search (else warm-started)
+    search: bool                                # every evaluation by the config's search and refinement (else warm-started)
+    compile: bool                               # each evaluation's functions compiled (else CasADi's virtual machine)
     executor: str                               # local | dask
     workers: int
     scheduler: str | None

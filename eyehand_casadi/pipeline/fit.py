@@ -38,11 +38,13 @@ from .context import quiet
 from .data import load_scene
 from .plan import solution_arrays, solve_plan
 from .settings import RunSettings, config_seed, fit_settings, recording_settings, run_settings
+from .solve import refine_plan
 
 MODEL_SEED_OFFSET = 7919  # the model's simulated worlds are not the data's (a synthetic data set uses the seed)
 NOISE_SEED_OFFSET = 1_000_003  # the tracker noise's stream, apart from the worlds'
 PROFILE_BISECTIONS = 3  # one parameter: bisections locating each end of the profile interval (a range/2^3 finer end)
-PLAN_SETTINGS = {"codegen.enabled": False, "solver.verbose": 0}  # a new value would compile a new library
+PLAN_SETTINGS = {"solver.verbose": 0}
+VM_SETTINGS = {"codegen.enabled": False}  # fit.compile false: a new value would compile a new library
 
 
 def parameter_config(cfg: dict, keys, theta) -> dict:
@@ -113,7 +115,8 @@ class Evaluator:
 
     def __init__(self, cfg: dict, fs: FitSettings, rec: RecordingSettings, meta, initial_mean, order: list[str],
                  overrides: dict | None = None):
-        self.cfg = config_mod.apply_overrides(cfg, {**PLAN_SETTINGS, "search.enabled": fs.search, **(overrides or {})})
+        plan_settings = {**PLAN_SETTINGS, **({} if fs.compile else VM_SETTINGS), "search.enabled": fs.search}
+        self.cfg = config_mod.apply_overrides(cfg, {**plan_settings, **(overrides or {})})
         self.fs, self.rec, self.keys, self.meta, self.order = fs, rec, list(fs.keys), meta, list(order)
         self.initial_mean = np.asarray(initial_mean, float)
 
@@ -121,11 +124,15 @@ class Evaluator:
         t0 = time.perf_counter()
         s = run_settings(parameter_config(self.cfg, self.keys, item["theta"]))
         problem, _ = build(s, quiet, quiet)
-        if self.fs.search:
-            result = solve_plan(s, problem, quiet, quiet).result
+        if self.fs.search:  # the search's best plan (the warm start kept), refined to convergence in the step
+            plan = solve_plan(s, problem, quiet, quiet)
+            U = plan.result.U
+            s, problem, plan = refine_plan(s, problem, plan, quiet, quiet)
+            result = plan.result
         else:
             name = s.solver if s.solver in METHODS else "ddp"
             result = local_solver(s, problem, name, 0, quiet, quiet)(np.asarray(item["U0"], float))
+            U = result.U
         arrays = solution_arrays(problem, result)
         trials = model_trials(s, self.fs, self.rec, problem, arrays, self.meta, self.initial_mean)
         rows = statistics.trial_matrix(trials, self.order, self.initial_mean)
@@ -136,7 +143,8 @@ class Evaluator:
         return {"theta": [float(v) for v in item["theta"]], "statistics": [None if not np.isfinite(v) else float(v) for v in stats],
                 "status": result.status, "converged": bool(result.converged), "cost": float(result.cost),
                 "fixation_order": trials[0]["fixation_order"], "time_s": time.perf_counter() - t0,
-                "trials": len(trials), "statistics_covariance": covariance.tolist(), "U": np.asarray(result.U)}
+                "trials": len(trials), "statistics_covariance": covariance.tolist(), "U": np.asarray(U),
+                "tau": s.tau}
 
 
 def data_side(data: str, s: RunSettings, rec: RecordingSettings):
@@ -289,9 +297,11 @@ def write_outputs(staging: Path, report, profiles, grid, cfg, fs: FitSettings, t
         write_json_atomic(staging / "fit.json", report)
         return
     write_npz_atomic(partial / "estimate_plan.npz", controls=U_hat)
+    # the estimates' run as the evaluations made it: the search and its refinement (fit.search), else
+    # one solve warm-started from the estimate's plan
+    plan = {} if fs.search else {"search.enabled": False, "search.init": str(partial / "estimate_plan.npz")}
     c = config_mod.apply_overrides(parameter_config(cfg, fs.keys, theta_hat),
-                                   {"search.enabled": False, "search.init": str(partial / "estimate_plan.npz"),
-                                    "solver.verbose": 0, "output.dir": str(staging / "run")})
+                                   {**plan, "solver.verbose": 0, "output.dir": str(staging / "run")})
     run_solve(c, None, echo=quiet, write_dir=staging / "run")
     run_compare(data, [str(staging / "run")], str(staging / "comparison"), cfg)
     write_json_atomic(staging / "fit.json", report)

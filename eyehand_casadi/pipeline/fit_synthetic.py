@@ -24,7 +24,7 @@ from ..simulation.worlds import sample_worlds
 from .build import build
 from .context import quiet
 from .data import SYNTHETIC_TRUTH, _published
-from .fit import NOISE_SEED_OFFSET, PLAN_SETTINGS, parameter_config, recorded_trials
+from .fit import NOISE_SEED_OFFSET, PLAN_SETTINGS, VM_SETTINGS, parameter_config, recorded_trials
 from .plan import solution_arrays, solve_plan
 from .settings import RunSettings, run_settings, scene_section
 
@@ -57,7 +57,8 @@ def _samples(t_model, states, trials: int, rate_hz: float, seed: int, gaze_noise
 def model_dataset(cfg: dict, truth: dict, out: str, subjects: int = 6, trials: int = 10, rate_hz: float = 250.0,
                   seed: int = 0, gaze_noise_deg: float = 0.1, hand_noise: float = 0.001, overwrite: bool = False) -> dict:
     """Write the data set (see the module docstring); returns its truth."""
-    s = run_settings(config_mod.apply_overrides(parameter_config(cfg, list(truth), list(truth.values())), PLAN_SETTINGS))
+    s = run_settings(config_mod.apply_overrides(parameter_config(cfg, list(truth), list(truth.values())),
+                                                 {**PLAN_SETTINGS, **VM_SETTINGS}))
     t_model, states = closed_loop_states(s, subjects * trials, seed)
     df = _samples(t_model, states, trials, rate_hz, seed, gaze_noise_deg, hand_noise)
     info = {"truth": truth, "subjects": subjects, "trials": trials, "rate_hz": rate_hz, "seed": seed,

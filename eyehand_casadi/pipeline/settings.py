@@ -99,7 +99,8 @@ def fit_settings(cfg: dict, specs: list[str]) -> FitSettings:
     f = cfg["fit"]
     return FitSettings(keys, tuple(b for _, _, b in parsed), tuple(min(max(v, b[0]), b[1]) for _, v, b in parsed),
                        f["grid"], f["trials"], tuple(f["statistics"]), f["max_evaluations"], f["step"],
-                       f["gaze_noise_deg"], f["hand_noise"], f["search"], f["executor"], f["workers"], scheduler_address() if f["executor"] == "dask" else None)
+                       f["gaze_noise_deg"], f["hand_noise"], f["search"], f["compile"], f["executor"], f["workers"],
+                       scheduler_address() if f["executor"] == "dask" else None)
 
 
 def config_seed(cfg: dict) -> int:
