@@ -58,10 +58,10 @@ model:
                              # looking, so passing a gate needs the obstacles seen, not the hand (paper sec. 4.2: small sigma_p -> no pursuit)
   proprioceptive_cap: fusion # fusion: 1/(1/sigma_p + 1/vision), the smooth Bayes-optimal cap | none: vision only
   observation_noise: mean    # W of the belief update (planner and trials' EKF): mean: W at the belief's mean (the paper's EKF) |
-                             # expected: E_b[W], eq. 6-8 averaged over the belief (a closed form, docs/model.md). expected is the
-                             # consistent filter (N 40, rigid worlds: NEES in band, success 0.245 against 0.17; the 12 scenes keep
-                             # their fixation order and gates) at 1.8-1.9x W(mean)'s CPU time per DDP iteration (N 150); kept
-                             # the paper's until the shipped results, derived with mean, are re-derived (docs/model.md)
+                             # expected: E_b[W], eq. 6-8 averaged over the belief (a closed form, docs/model.md): a nearly
+                             # consistent filter (NEES 12.9 against 13.7-14.3; mean's 19) and more successes (0.581 against 0.478,
+                             # converged step, 1000 rigid worlds), but its plan's leads are 0.04-0.05 s (mean's 0.20 / 0.14 s, the
+                             # paper's ~0.2 s) and do not converge in the step by tau 0.0025 s: mean stays the default (docs/model.md)
 
 cost:
   action_weight: 1.0         # scale of a^T M a (eq. 9); the cost is the integral of velocity^T M velocity
@@ -166,7 +166,8 @@ simulate:                    # eyehand-simulate: the plan executed in sampled tr
                              # moved with its gate's estimated centre, then the target's (N 40, rigid worlds, 1000 trials: success
                              # 0.456 against mean_feedback 0.179, open loop 0.015) | replan: re-solve from the belief every
                              # replan_every steps (receding horizon), gate_feedback between re-solves (N 40: success 0.195)
-  replan_every: 15           # replan: steps between two re-solves (>= 1); 15 = 0.3 s at tau 0.02. Every 5 (0.1 s) the re-solved
+  replan_every: 15           # replan: steps between two re-solves (>= 1); 15 = 0.3 s at tau 0.02 (steps of the config's tau: a
+                             # refined plan's trials re-solve every replan_every * tau / fine tau steps, the same period). Every 5 (0.1 s) the re-solved
                              # belief plans went around a gate in 43 of 100 trials and the benefit over certainty equivalence
                              # vanished; every 15 or 30 it holds (README, Closed loop)
   workers: 0                 # threads (open_loop, feedback) or processes (replan) for the trials; 0: all cores
@@ -208,9 +209,14 @@ fit:                         # eyehand-fit: parameters from behaviour (docs/fit.
   gaze_noise_deg: 0.1        # std of the gaze per sample (degrees of visual angle), white; a typical video tracker's precision
   hand_noise: 0.001          # std of each hand's x and y per sample (scene widths)
   search: false              # false: every evaluation's DDP warm-started from the start plan (one solve) | true: the config's whole
-                             # search per evaluation (~15-20x the time), where the optimal plan changes shape with the parameter:
+                             # search per evaluation (~15-20x the time), refined to convergence in the step as eyehand-solve's
+                             # (horizon.refine_levels), where the optimal plan changes shape with the parameter:
                              # model.sigma_c at N 40 (docs/fit.md: warm-started, Q >= 228 everywhere on data made at 0.005; searched, 16 there)
-  workers: 1                 # unused for local: local evaluations run in this process (pymovements' polars deadlocks in forked workers)
+  compile: false             # false: each evaluation on CasADi's virtual machine (its parameters are constants of the generated code,
+                             # so a new value is a new library) | true: generated and compiled as codegen says, a library per value
+                             # and step in the cache (~5 s each at -O0): faster at N 150 with the search and its refinement (docs/fit.md)
+  workers: 0                 # local: spawned processes for the evaluations (0: all cores; 1: in this process; spawned, not forked:
+                             # pymovements' polars deadlocks in forked workers); each evaluation's search then runs on one core
   executor: local            # where the evaluations run: local (this process) or dask (the cluster at $EYEHAND_SCHEDULER, in parallel)
 
 # codegen: generated C for the derivatives and the DDP iteration, with its defaults and meaning in CodegenOptions

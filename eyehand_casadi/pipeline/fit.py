@@ -38,11 +38,13 @@ from .context import quiet
 from .data import load_scene
 from .plan import solution_arrays, solve_plan
 from .settings import RunSettings, config_seed, fit_settings, recording_settings, run_settings
+from .solve import refine_plan
 
 MODEL_SEED_OFFSET = 7919  # the model's simulated worlds are not the data's (a synthetic data set uses the seed)
 NOISE_SEED_OFFSET = 1_000_003  # the tracker noise's stream, apart from the worlds'
 PROFILE_BISECTIONS = 3  # one parameter: bisections locating each end of the profile interval (a range/2^3 finer end)
-PLAN_SETTINGS = {"codegen.enabled": False, "solver.verbose": 0}  # a new value would compile a new library
+PLAN_SETTINGS = {"solver.verbose": 0}
+VM_SETTINGS = {"codegen.enabled": False}  # fit.compile false: a new value would compile a new library
 
 
 def parameter_config(cfg: dict, keys, theta) -> dict:
@@ -111,8 +113,10 @@ class Evaluator:
     obstacles' noise at N 40: the plans warm-started from 0.001 or 0.004 never reach the searched
     plan at 0.005, docs/fit.md)."""
 
-    def __init__(self, cfg: dict, fs: FitSettings, rec: RecordingSettings, meta, initial_mean, order: list[str]):
-        self.cfg = config_mod.apply_overrides(cfg, {**PLAN_SETTINGS, "search.enabled": fs.search})
+    def __init__(self, cfg: dict, fs: FitSettings, rec: RecordingSettings, meta, initial_mean, order: list[str],
+                 overrides: dict | None = None):
+        plan_settings = {**PLAN_SETTINGS, **({} if fs.compile else VM_SETTINGS), "search.enabled": fs.search}
+        self.cfg = config_mod.apply_overrides(cfg, {**plan_settings, **(overrides or {})})
         self.fs, self.rec, self.keys, self.meta, self.order = fs, rec, list(fs.keys), meta, list(order)
         self.initial_mean = np.asarray(initial_mean, float)
 
@@ -120,11 +124,15 @@ class Evaluator:
         t0 = time.perf_counter()
         s = run_settings(parameter_config(self.cfg, self.keys, item["theta"]))
         problem, _ = build(s, quiet, quiet)
-        if self.fs.search:
-            result = solve_plan(s, problem, quiet, quiet).result
+        if self.fs.search:  # the search's best plan (the warm start kept), refined to convergence in the step
+            plan = solve_plan(s, problem, quiet, quiet)
+            U = plan.result.U
+            s, problem, plan = refine_plan(s, problem, plan, quiet, quiet)
+            result = plan.result
         else:
             name = s.solver if s.solver in METHODS else "ddp"
             result = local_solver(s, problem, name, 0, quiet, quiet)(np.asarray(item["U0"], float))
+            U = result.U
         arrays = solution_arrays(problem, result)
         trials = model_trials(s, self.fs, self.rec, problem, arrays, self.meta, self.initial_mean)
         rows = statistics.trial_matrix(trials, self.order, self.initial_mean)
@@ -135,7 +143,8 @@ class Evaluator:
         return {"theta": [float(v) for v in item["theta"]], "statistics": [None if not np.isfinite(v) else float(v) for v in stats],
                 "status": result.status, "converged": bool(result.converged), "cost": float(result.cost),
                 "fixation_order": trials[0]["fixation_order"], "time_s": time.perf_counter() - t0,
-                "trials": len(trials), "statistics_covariance": covariance.tolist(), "U": np.asarray(result.U)}
+                "trials": len(trials), "statistics_covariance": covariance.tolist(), "U": np.asarray(U),
+                "tau": s.tau}
 
 
 def data_side(data: str, s: RunSettings, rec: RecordingSettings):
@@ -164,12 +173,14 @@ def base_plan(cfg: dict, fs: FitSettings, partial: Path, echo) -> np.ndarray:
     return U
 
 
-def fit_executor(fs: FitSettings):
-    """fit.executor's executor.  Local evaluations run in this process: the event analysis uses
-    pymovements, whose polars thread pool deadlocks in a forked child (the workers sat at 0% CPU),
-    so forked workers are not used; parallel evaluations run on dask, whose workers are processes
-    of their own."""
-    return LocalExecutor(1) if fs.executor == "local" else dask_executor("fit", fs)
+def fit_executor(fs: FitSettings, echo=None):
+    """fit.executor's executor.  Local evaluations run on `fit.workers` spawned processes (1: in
+    this process): the event analysis uses pymovements, whose polars thread pool deadlocks in a
+    forked child (forked workers sat at 0% CPU), so the workers are fresh interpreters, the
+    evaluator pickled to them as to dask's workers."""
+    if fs.executor == "local":
+        return LocalExecutor(fs.workers, echo, "fit.workers", start_method="spawn")
+    return dask_executor("fit", fs)
 
 
 def summarise(fs: FitSettings, theta_hat, V, profiles, q_min, verdicts, every, data, model_row) -> dict:
@@ -245,8 +256,11 @@ def run_fit(data: str, cfg: dict, specs: list[str], out: str, resume: bool = Fal
              f"{int(keep.sum())} statistics; fitting {', '.join(fs.keys)}")
         journal = Journal(partial / "evaluations.jsonl", resume)
         U0 = base_plan(cfg, fs, partial, echo)
-        with fit_executor(fs) as executor:
-            fit = Fit(Evaluator(cfg, fs, rec, meta, m0, order), executor, journal, s_data, keep, None, cov_k, echo)
+        with fit_executor(fs, echo) as executor:
+            # evaluations in parallel: each one's search on one core (the workers already use them all)
+            parallel = not isinstance(executor, LocalExecutor) or executor.workers > 1
+            evaluator = Evaluator(cfg, fs, rec, meta, m0, order, {"search.workers": 1} if parallel else {})
+            fit = Fit(evaluator, executor, journal, s_data, keep, None, cov_k, echo)
             # W = (Sigma_data + Sigma_model)^-1, Sigma_model the model's sampling covariance at the start point: the
             # variance of r = s_data - m(theta_0) when m is a mean of simulated trials (simulated moments), so that Q
             # is ~chi-square and its profile's 3.84 rise a 95% interval
@@ -283,9 +297,11 @@ def write_outputs(staging: Path, report, profiles, grid, cfg, fs: FitSettings, t
         write_json_atomic(staging / "fit.json", report)
         return
     write_npz_atomic(partial / "estimate_plan.npz", controls=U_hat)
+    # the estimates' run as the evaluations made it: the search and its refinement (fit.search), else
+    # one solve warm-started from the estimate's plan
+    plan = {} if fs.search else {"search.enabled": False, "search.init": str(partial / "estimate_plan.npz")}
     c = config_mod.apply_overrides(parameter_config(cfg, fs.keys, theta_hat),
-                                   {"search.enabled": False, "search.init": str(partial / "estimate_plan.npz"),
-                                    "solver.verbose": 0, "output.dir": str(staging / "run")})
+                                   {**plan, "solver.verbose": 0, "output.dir": str(staging / "run")})
     run_solve(c, None, echo=quiet, write_dir=staging / "run")
     run_compare(data, [str(staging / "run")], str(staging / "comparison"), cfg)
     write_json_atomic(staging / "fit.json", report)
