@@ -139,7 +139,7 @@ search:
 simulate:
   trials: 1000
   policy: gate_feedback
-  replan_every: 15
+  replan_every: 60
   workers: 0
   executor: local
 world:
@@ -173,10 +173,11 @@ fit:
   gaze_noise_deg: 0.1
   hand_noise: 0.001
   search: false
-  workers: 1
+  compile: false
+  workers: 0
   executor: local
 output:
-  dir: /tmp/example/model_default
+  dir: /tmp/example/model_default_main
   figures: true
   formats:
   - png
