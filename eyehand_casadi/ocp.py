@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .local_models import cost_derivative_function
+from .local_models import cost_derivative_function, dynamics_derivatives
 
 # Names of the outputs of the combined per-stage derivative function `stage_derivatives`.
 STAGE_OUTPUTS = ("f", "l", "f_x", "f_u", "l_x", "l_u", "l_xx", "l_uu", "l_ux")
@@ -50,8 +50,9 @@ class OptimalControlProblem:
     "f" (equal to f), "f_jacobian" (x, u) -> (f_x, f_u) and "f_hessian" (x, u, lam) -> (h_xx, h_uu,
     h_ux), the Hessian blocks of lam^T f.  The derivative functions and the compiled DDP iteration
     use them; f itself stays what CasADi differentiates for the NLP.  "l_local" (x, u, x_bar,
-    u_bar) -> scalar, a local model of l (`local_models`), replaces CasADi's AD of l the same way.
-    """
+    u_bar) -> scalar, a local model of l (`local_models`), replaces CasADi's AD of l the same way,
+    and "f_local" (x, u, x_bar, u_bar) -> x', a local model of f, replaces CasADi's AD of f (f
+    itself is still what is evaluated: rollouts, the NLP)."""
 
     f: ca.Function
     l: ca.Function
@@ -211,6 +212,21 @@ def _unbatch(raw: dict, N: int, nx: int, nu: int) -> dict[str, np.ndarray]:
     return res
 
 
+def _dynamics_terms(f_val, x, u, lam, supplied: dict[str, ca.Function]):
+    """f_x, f_u and the Hessian blocks (xx, uu, ux) of lam^T f: the supplied functions, f's
+    derivatives through its local model "f_local" (local_models.dynamics_derivatives), or CasADi's
+    AD of f_val = f(x, u)."""
+    nx = x.size1()
+    if "f_jacobian" in supplied:
+        return (*supplied["f_jacobian"](x, u), *supplied["f_hessian"](x, u, lam))
+    if "f_local" in supplied:
+        f_z, h = dynamics_derivatives(f_val, x, u, lam, supplied["f_local"])
+        return f_z[:, :nx], f_z[:, nx:], h[:nx, :nx], h[nx:, nx:], h[nx:, :nx]
+    lag = ca.dot(lam, f_val)
+    return (ca.jacobian(f_val, x), ca.jacobian(f_val, u),
+            ca.hessian(lag, x)[0], ca.hessian(lag, u)[0], ca.jacobian(ca.gradient(lag, u), x))
+
+
 def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function,
                          supplied: dict[str, ca.Function] | None = None) -> dict[str, ca.Function]:
     """Every per-stage derivative function a solver of this package uses, symbolic, keyed by name.
@@ -219,7 +235,7 @@ def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function,
     lam^T f + l (so that DDP's second-order dynamics term never forms the 3-tensor f_xx); and the
     combined functions `stage_derivatives`, `lagrangian_hessian`, `terminal_derivatives`.
     With `supplied` (see OptimalControlProblem), f and its derivatives are those functions, and l's
-    derivatives those of its local model.
+    (f's) derivatives those of its local model.
     """
     supplied = supplied or {}
     f_supplied = "f_jacobian" in supplied
@@ -237,14 +253,7 @@ def derivative_functions(f: ca.Function, l: ca.Function, lf: ca.Function,
     l_x, l_u = l_z[:nx], l_z[nx:]
     l_xx, l_uu, l_ux = l_zz[:nx, :nx], l_zz[nx:, nx:], l_zz[nx:, :nx]
     lf_xx, lf_x = ca.hessian(lf_val, xf)
-    if f_supplied:
-        f_x, f_u = supplied["f_jacobian"](x, u)
-        hf_xx, hf_uu, hf_ux = supplied["f_hessian"](x, u, lam)
-    else:
-        f_x = ca.jacobian(f_val, x)
-        f_u = ca.jacobian(f_val, u)
-        lag = ca.dot(lam, f_val)
-        hf_xx, hf_uu, hf_ux = ca.hessian(lag, x)[0], ca.hessian(lag, u)[0], ca.jacobian(ca.gradient(lag, u), x)
+    f_x, f_u, hf_xx, hf_uu, hf_ux = _dynamics_terms(f_val, x, u, lam, supplied)
     h_xx, h_uu, h_ux = hf_xx + l_xx, hf_uu + l_uu, hf_ux + l_ux
 
     dense = ca.densify

@@ -64,7 +64,7 @@ def _process_noise(p: ModelParameters, marginal: bool = False):
     return ca.DM(process_noise_variances(p))
 
 
-def belief_step(s, P, a, rep: BeliefRepresentation, p: ModelParameters, marginal: bool = False):
+def belief_step(s, P, a, rep: BeliefRepresentation, p: ModelParameters, marginal: bool = False, around=None):
     """One step of the nominal-belief EKF: mean by eq. 2/5, covariance by eq. 4.
 
     The mean follows the deterministic dynamics because the maximum-likelihood observation makes
@@ -72,11 +72,14 @@ def belief_step(s, P, a, rep: BeliefRepresentation, p: ModelParameters, marginal
     the Jacobian of the mean dynamics on the 14 uncertain coordinates (the identity here, formed
     symbolically to keep the update general); W is evaluated at the current mean, or averaged over
     the current belief (model.observation_noise, observation.belief_observation_variances).  `marginal`:
-    shared offsets' drift enters as each coordinate's own (`build_problem`).
+    shared offsets' drift enters as each coordinate's own (`build_problem`).  `around` = (s_bar,
+    P_bar): the local model of the step whose value and first two derivatives at the bar point equal
+    the step's (E_b[W]'s closed form as its Taylor polynomial, observation.expected_element_observation_variances).
     """
     s_next = mean_step(s, a, p)
     F = uncertain_jacobian(p)(s, a)
-    W = belief_observation_variances(s, rep.variances(P), p)
+    near = None if around is None else (around[0], rep.variances(around[1]))
+    W = belief_observation_variances(s, rep.variances(P), p, near)
     P_next = rep.covariance_update(P, F, _process_noise(p, marginal), W)
     return s_next, P_next
 
@@ -129,6 +132,27 @@ def full_belief_dynamics(p: ModelParameters, rep: FullBelief, f: ca.Function) ->
     }
 
 
+def _local_models(x, u, rep: BeliefRepresentation, params: ModelParameters, marginal: bool, ce: bool
+                  ) -> dict[str, ca.Function]:
+    """The local models (local_models) of the parts that are cheap to evaluate but expensive to
+    differentiate, as OptimalControlProblem's `supplied` entries (x, u, x_bar, u_bar) -> value:
+    "l_local", the gate cost's orthant evaluated, not differentiated (costs.bivariate_normal_orthant_local);
+    "f_local" (compact beliefs with E_b[W]; the full belief supplies f's derivatives itself), the
+    closed form of E_b[W] likewise (observation.expected_fovea_sigmoid_local)."""
+    nx = x.numel()
+    s, P = x[: layout.NX_MEAN], x[layout.NX_MEAN:]
+    x_bar, u_bar = ca.SX.sym("x_bar", nx), ca.SX.sym("u_bar", layout.NU)
+    s_bar, P_bar = x_bar[: layout.NX_MEAN], x_bar[layout.NX_MEAN:]
+    out = {}
+    if params.gate_weight > 0:
+        out["l_local"] = ca.Function("running_cost_local", [x, u, x_bar, u_bar],
+                                     [running_cost(s, P, u, rep, params, ce, (s_bar, P_bar, u_bar))])
+    if params.observation_noise == "expected" and rep.name != "full":
+        s_next, P_next = belief_step(s, P, u, rep, params, marginal, around=(s_bar, P_bar))
+        out["f_local"] = ca.Function("belief_step_local", [x, u, x_bar, u_bar], [ca.vertcat(s_next, P_next)])
+    return out
+
+
 def build_problem(params: ModelParameters, scene: Scene, N: int, belief: str = "isotropic",
                   marginal: bool = False, certainty_equivalent: bool = False) -> EyeHandProblem:
     """The eye-hand belief-space problem as CasADi functions f(x, u), l(x, u), lf(x).
@@ -167,11 +191,7 @@ def build_problem(params: ModelParameters, scene: Scene, N: int, belief: str = "
         f = ca.Function("belief_step", [x, u], [ca.vertcat(s_next, P_next)], ["x", "u"], ["x_next"])
     ce = certainty_equivalent
     l = ca.Function("running_cost", [x, u], [running_cost(s, P, u, rep, params, ce)], ["x", "u"], ["l"])
-    if params.gate_weight > 0:  # the gate cost's orthant evaluated, not differentiated (costs.bivariate_normal_orthant_local)
-        x_bar, u_bar = ca.SX.sym("x_bar", nx), ca.SX.sym("u_bar", layout.NU)
-        around = (x_bar[: layout.NX_MEAN], x_bar[layout.NX_MEAN:], u_bar)
-        supplied["l_local"] = ca.Function("running_cost_local", [x, u, x_bar, u_bar],
-                                          [running_cost(s, P, u, rep, params, ce, around)])
+    supplied.update(_local_models(x, u, rep, params, marginal, ce))
     lf = ca.Function("terminal_cost", [x], [terminal_cost(s, P, rep, params, ce)], ["x"], ["lf"])
     if correlated and not marginal:
         prior = rep.pack_covariance(scene.initial_covariance())

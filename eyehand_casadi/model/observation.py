@@ -1,6 +1,8 @@
 """State-dependent observation noise (paper, section 3.2, eq. 6-8)."""
 from __future__ import annotations
 
+import functools
+
 import casadi as ca
 import numpy as np
 
@@ -126,7 +128,41 @@ def expected_fovea_sigmoid(nu, var, eta: float, l_d: float, erf=ca.erf, sqrt=ca.
     return total
 
 
-def expected_element_observation_variances(s, variances14, p: ModelParameters):
+@functools.lru_cache(maxsize=None)
+def _expected_fovea_sigmoid_derivatives(eta: float, l_d: float) -> ca.Function:
+    """(nu, var) -> (value, gradient (2), Hessian (2 x 2)) of `expected_fovea_sigmoid`, by
+    CasADi's AD in its two scalar arguments (one function per (eta, l_d), built once)."""
+    z = ca.SX.sym("z", 2)
+    value = expected_fovea_sigmoid(z[0], z[1], eta, l_d)
+    hess, grad = ca.hessian(value, z)
+    return ca.Function("expected_fovea_sigmoid_derivatives", [z], [value, grad, hess])
+
+
+def expected_fovea_sigmoid_local(nu, var, nu_bar, var_bar, eta: float, l_d: float):
+    """The second-order Taylor polynomial of `expected_fovea_sigmoid` in (nu, var) about
+    (nu_bar, var_bar): its value, gradient and Hessian there (AD in the two scalars,
+    `_expected_fovea_sigmoid_derivatives`) as the coefficients.
+
+    Why: AD of the belief dynamics f through the closed form's erfs, exps and logs, with every
+    node depending on an element's position, the gaze and its variance (and, in lam^T f's Hessian,
+    on lam), made the DDP linearisation with E_b[W] 2.3x W(mean)'s (issue 21).  With (nu_bar,
+    var_bar) computed from a second copy of the state that is set equal to the first after
+    differentiation (local_models.dynamics_derivatives), this polynomial has the closed form's
+    value and first two derivatives there, and the closed form is differentiated only in its two
+    scalars."""
+    value, grad, hess = _expected_fovea_sigmoid_derivatives(float(eta), float(l_d))(ca.vertcat(nu_bar, var_bar))
+    d = ca.vertcat(nu - nu_bar, var - var_bar)
+    return value + ca.dot(grad, d) + 0.5 * ca.mtimes([d.T, hess, d])
+
+
+def _element_distance_and_variance(s, variances14, e: int, i: int, p: ModelParameters):
+    """nu = |mean - gaze| (smoothed) and the isotropic variance of uncertain element e (state index i)."""
+    gaze = s[layout.GAZE:layout.GAZE + 2]
+    nu = smooth_norm(s[i:i + 2] - gaze, p.distance_eps)
+    return nu, 0.5 * (variances14[2 * e] + variances14[2 * e + 1])
+
+
+def expected_element_observation_variances(s, variances14, p: ModelParameters, around=None):
     """E_b[v_*]: eq. 8's density of each element averaged over the belief's N(mean, sigma^2 I) of
     its position (gaze and k are known): kd + sigma_o E_b[sigmoid] (`expected_fovea_sigmoid`, a
     closed form), the hands' proprioceptive fusion applied to that expected vision.
@@ -140,15 +176,21 @@ def expected_element_observation_variances(s, variances14, p: ModelParameters):
     expected vision overstates E[fusion] (Jensen): measured against Monte Carlo, largest relative
     error over the distance 1.9% at a hand's steady std 0.0017, 2.6% at 0.002, 5.7% at the prior's
     0.003 (the first steps), largest just inside the fovea's edge; proprioception (sigma_p, 50x
-    below sigma_o) carries the hands wherever it matters, so no rule is spent on it."""
-    gaze = s[layout.GAZE:layout.GAZE + 2]
+    below sigma_o) carries the hands wherever it matters, so no rule is spent on it.
+
+    `around` = (s_bar, variances14_bar): the local model, each element's closed form replaced by
+    its second-order Taylor polynomial in (nu, var) about their values at the bar point
+    (`expected_fovea_sigmoid_local`): equal, with equal first and second derivatives in (s, var),
+    where the bar point is the point itself."""
     kd = saccadic_delay_variance(s[layout.K], p)
     out = []
     for e, (name, i) in enumerate(zip(layout.UNCERTAIN_ELEMENTS, layout.UNCERTAIN_STATE_INDEX)):
-        nu = smooth_norm(s[i:i + 2] - gaze, p.distance_eps)
-        var = 0.5 * (variances14[2 * e] + variances14[2 * e + 1])
-        g = p.sigma_o * expected_fovea_sigmoid(nu, var, p.eta, p.l_d)
-        out.append(_element_vision(name, kd, g, p))
+        nu, var = _element_distance_and_variance(s, variances14, e, i, p)
+        if around is None:
+            sig = expected_fovea_sigmoid(nu, var, p.eta, p.l_d)
+        else:
+            sig = expected_fovea_sigmoid_local(nu, var, *_element_distance_and_variance(*around, e, i, p), p.eta, p.l_d)
+        out.append(_element_vision(name, kd, p.sigma_o * sig, p))
     return ca.vertcat(*out)
 
 
@@ -187,9 +229,11 @@ def quadrature_element_observation_variances(s, variances14, p: ModelParameters,
     return ca.vertcat(*out)
 
 
-def belief_observation_variances(s, variances14, p: ModelParameters):
+def belief_observation_variances(s, variances14, p: ModelParameters, around=None):
     """W of the belief update (eq. 4): at the mean (the paper's, observation_noise "mean") or its
-    expectation under the belief (observation_noise "expected"); the 14 per-step variances."""
+    expectation under the belief (observation_noise "expected"); the 14 per-step variances.
+    `around` = (s_bar, variances14_bar): E_b[W]'s local model (`expected_element_observation_variances`);
+    W(mean) has none (it is cheap to differentiate) and ignores it."""
     if p.observation_noise == "expected":
-        return _per_coordinate(expected_element_observation_variances(s, variances14, p), p)
+        return _per_coordinate(expected_element_observation_variances(s, variances14, p, around), p)
     return observation_variances(s, p)

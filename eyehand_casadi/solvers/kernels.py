@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..local_models import cost_derivative_function
+from ..local_models import cost_derivative_function, dynamics_derivatives
 from .common import METHODS, REGULARIZATIONS
 
 
@@ -144,27 +144,28 @@ def iteration_kernels(problem, method: str = "ddp", regularization: str = "quu",
         return None
     f, l, lf = sx
     nx, nu = problem.nx, problem.nu
-    kern, lay, data = _linearize_kernel(f, l, nx, nu, method, problem.supplied.get("l_local"))
+    kern, lay, data = _linearize_kernel(f, l, nx, nu, method, problem.supplied.get("l_local"),
+                                        problem.supplied.get("f_local"))
     kern["sweep_step"] = _sweep_kernel(lay, data, regularization, value_update, fold_constants)
     kern["terminal"] = _terminal_kernel(lf, nx)
     kern["rollout_step"] = _rollout_kernel(f, l, nx, nu)
     return kern, lay
 
 
-def _linearize_kernel(f, l, nx, nu, method, l_local=None):
+def _linearize_kernel(f, l, nx, nu, method, l_local=None, f_local=None):
     """The `linearize` kernel (x, u) -> (f, d), the layout of d, and d as SX of (x, u); l's
-    derivatives through its local model `l_local` when the problem supplies one."""
+    derivatives through its local model `l_local`, f's through `f_local`, when the problem
+    supplies them (f's value, the kernel's output f, is f itself)."""
     kern = {}
     x = ca.SX.sym("x", nx)
     u = ca.SX.sym("u", nu)
-    z = ca.vertcat(x, u)
+    lam = ca.SX.sym("lam", nx) if method == "ddp" else None
     f_val = f(x, u)
-    F = ca.jacobian(f_val, z)
+    F, H_f = dynamics_derivatives(f_val, x, u, lam, f_local)
     l_z, l_zz = cost_derivative_function(l, l_local)(x, u)
     H_l = ca.tril(l_zz)
     if method == "ddp":
-        lam = ca.SX.sym("lam", nx)
-        H_lag = ca.tril(ca.hessian(ca.dot(lam, f_val), z)[0])  # l's part is constant in lam: T does not see it
+        H_lag = ca.tril(H_f)  # l's part is constant in lam: T does not see it
         sp_H = H_lag.sparsity().unite(H_l.sparsity())
         T = ca.jacobian(_nz(ca.project(H_lag, sp_H)), lam)  # constant in lam: h_zz is linear in lam
         sp_T, T_nz = T.sparsity(), _nz(T)
