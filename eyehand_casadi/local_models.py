@@ -48,4 +48,9 @@ def dynamics_derivatives(f_val, x, u, lam=None, f_local: ca.Function | None = No
     if f_local is None:
         return J, H
     at_point = ca.substitute([J] if H is None else [J, H], [x_bar, u_bar], [x, u])
+    # Common subexpressions merged (CasADi's cse): the substituted copy of the bar point's
+    # expressions becomes the point's own, so each Taylor increment (e.g. nu - nu_bar) is structurally
+    # 0 and the terms it multiplies vanish: the Jacobian needs only the gradients of the part the
+    # local model replaces, not its Hessians.
+    at_point = ca.cse(at_point)
     return at_point[0], (None if H is None else at_point[1])

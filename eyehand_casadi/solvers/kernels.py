@@ -174,7 +174,12 @@ def _linearize_kernel(f, l, nx, nu, method, l_local=None, f_local=None):
     lay = KernelLayout(nx, nu, F.sparsity(), sp_H, sp_T)
     data = ca.vertcat(_nz(F), l_z, _nz(ca.project(H_l, sp_H)), T_nz)
     assert data.numel() == lay.nd
-    kern["linearize"] = ca.Function("linearize", [x, u], [ca.densify(f_val), data], ["x", "u"], ["f", "d"])
+    # Common subexpressions merged (CasADi's cse): the derivatives' graphs repeat parts of f's (and,
+    # with a local model, the closed form at the bar point repeats f's own evaluation, set equal by
+    # substitution), and the C compiler does not merge calls of erf, exp or log.  Identical
+    # expressions evaluate identically, so the kernel's results are unchanged.
+    out = ca.cse([ca.densify(f_val), data])
+    kern["linearize"] = ca.Function("linearize", [x, u], out, ["x", "u"], ["f", "d"])
     return kern, lay, data
 
 
