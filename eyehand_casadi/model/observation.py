@@ -100,8 +100,9 @@ def expected_fovea_sigmoid(nu, var, eta: float, l_d: float, erf=ca.erf, sqrt=ca.
         E ~ sum_j a_j Phi((mu_Y - Y(r*) - Y'(r*) (eta - r*)) / sqrt(s_Y^2 + Y'(r*)^2 (c_j l_d)^2)).
     Why not quadrature: the fovea's edge (l_d = 0.005) is up to 6x narrower than the belief (std
     0.03), where a Gauss-Hermite rule converges slowly (8 x 8 nodes, 32 evaluations: 10% off) and
-    its generated second derivatives cost 15x W(mean)'s DDP iteration; this form is 4 erfs, 1.8-1.9x
-    W(mean)'s iteration in CPU time at N 150 (docs/model.md).
+    its generated second derivatives cost 15x W(mean)'s DDP iteration; this form is 4 erfs, 1.84x
+    W(mean)'s iteration in CPU time at N 150 with its derivatives through its local model
+    (`expected_fovea_sigmoid_local`; docs/model.md).
     Largest relative error against the exact (Rice) integral (a fine trapezoid), |nu| in
     [0, 0.12] (scripts/observation_noise_accuracy.py): 0.4% at std 0.001, 1.9% at 0.004, 2.8% at
     0.006, 4.6% at 0.01 (the worst, the element near the gaze), 3.6% at 0.015, 0.8% at 0.03; the
