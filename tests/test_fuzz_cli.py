@@ -29,7 +29,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from eyehand_casadi import cli
+from eyehand_casadi import cli, executors
 from eyehand_casadi.config import SCHEMA, load_config
 from eyehand_casadi.trust import RETIRED_KEYS
 
@@ -300,9 +300,26 @@ def test_fuzzed_scheduler_addresses_are_one_line_within_the_bound(loopback, temp
     env = {"EYEHAND_SCHEDULER": address} if from_env else {}
     extra = [] if from_env else [f"--scheduler={address}"]
     main = cli.solve_main if section == "search" else cli.simulate_main
-    t0 = time.monotonic()
-    code, err = _run_cli_with(env, None, [f"{section}.executor=dask", "search.enabled=true", "simulate.trials=2"],
-                              extra, main=main)
+    # the bound is the probe's (CONNECT_TIMEOUT_S), timed alone: the whole command's wall time also
+    # holds the problem's build, which a loaded machine stretches (58 s once); _run_cli's own time
+    # limit catches a hang of the rest
+    probe, durations = executors.probe_scheduler, []
+
+    def timed_probe(*args, **kwargs):
+        t0 = time.monotonic()
+        try:
+            return probe(*args, **kwargs)
+        finally:
+            durations.append(time.monotonic() - t0)
+
+    executors.probe_scheduler = timed_probe
+    try:
+        code, err = _run_cli_with(env, None, [f"{section}.executor=dask", "search.enabled=true", "simulate.trials=2"],
+                                  extra, main=main)
+    finally:
+        executors.probe_scheduler = probe
     _check(code, err)
     assert code == 2 and err.count("\n") == 1, err
-    assert time.monotonic() - t0 < 10, err
+    assert all(d < executors.CONNECT_TIMEOUT_S + 5 for d in durations), (durations, err)
+    if "{silent}" in template:  # a socket that accepts and never answers: the probe ran and waited out its bound
+        assert durations and max(durations) >= 0.9 * executors.CONNECT_TIMEOUT_S, (durations, err)
