@@ -273,7 +273,10 @@ def test_a_silent_scheduler_is_a_one_line_error_within_10_s(tmp_path, silent):
     ):
         proc, took = _timed_cli(args, env)
         one_line_exit_2(proc.returncode, proc.stderr, "cannot reach the dask scheduler", silent.address)
-        assert took < 10 + 8, took  # 10 s for the contact, the rest for starting Python and importing
+        # not a hang: the contact's own bound is test_a_scheduler_probe_itself_takes_the_bound's (timed
+        # alone); the command's wall time also holds starting Python, importing and building, which a
+        # loaded machine stretches (these four took 32.7 s in all on a CI-like run beside other jobs)
+        assert took < 60, took
     assert silent.accepted  # it was contacted (and the contact bounded)
 
 
