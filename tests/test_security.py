@@ -259,7 +259,7 @@ def _timed_cli(args: list[str], env_extra: dict | None = None, timeout: float = 
     return proc, time.monotonic() - t0
 
 
-def test_a_silent_scheduler_is_a_one_line_error_within_10_s(tmp_path, silent):
+def test_a_silent_scheduler_is_a_one_line_error_not_a_hang(tmp_path, silent):
     spec = _spec(tmp_path, [])
     for args, env in (
         (["sweep_main", str(spec), "--scheduler", silent.address, "--out", str(tmp_path / "a")], None),
