@@ -91,11 +91,16 @@ def _solved_policy(s: RunSettings, which: str, levels: int | None, echo, warn) -
     return s, PlannedPolicy(problem, arrays, summary)
 
 
+def _halvings(record: dict | None) -> int:
+    """How many halvings of the step a discretisation record made (0: none, or no record)."""
+    return 0 if record is None else len(record["levels"]) - 1
+
+
 def _source_search_step(source: Path) -> tuple[float, int, int] | None:
     """(tau, N, halvings) of the search behind a refined --from run (its summary's discretisation
     record), None for a run at its search's step."""
     record = runs.read_summary(source).data.get("discretisation") if (source / runs.SUMMARY).is_file() else None
-    return None if record is None else (record["search_tau"], record["search_N"], len(record["levels"]) - 1)
+    return None if record is None else (record["search_tau"], record["search_N"], _halvings(record))
 
 
 def plan_policies(s: RunSettings, source: Path | None, echo=log, warn=warn) -> tuple[RunSettings, dict]:
@@ -116,8 +121,7 @@ def plan_policies(s: RunSettings, source: Path | None, echo=log, warn=warn) -> t
             continue
         step_s, planned[which] = _solved_policy(s, which, None if which == "belief" else levels, echo, warn)
         if which == "belief":
-            record = planned[which].summary.get("discretisation")
-            fine, levels = step_s, 0 if record is None else len(record["levels"]) - 1
+            fine, levels = step_s, _halvings(planned[which].summary.get("discretisation"))
     if any(p.problem.N != fine.N for p in planned.values()):
         raise ConfigError(f"--from: {source} holds the two plans at different steps (N "
                           f"{', '.join(str(p.problem.N) for p in planned.values())}); solve them again without --from")
